@@ -1,0 +1,9 @@
+"""Built-in refsim plugin: the closed-form `analytic` method."""
+from refsim import hookimpl
+
+from .method import AnalyticMethod
+
+
+@hookimpl
+def refsim_register_methods():
+    return [AnalyticMethod]

@@ -1,0 +1,212 @@
+"""The channel scene of section 4, built as particles.
+
+Geometry (all methods): the fluid fills the square ``0 <= x < w, 0 <= y <= w``
+with a square lattice of spacing ``a0`` (``n`` rows at ``y = (k + 1/2) a0``, so
+``w = n a0``); each wall is two rows of fixed particles at ``y = -a0/2, -3a0/2``
+and ``w + a0/2, w + 3a0/2``.  ``w`` (the nominal channel width reported in results)
+is therefore the distance between the two planes half a spacing outside the outer
+fluid rows; the no-slip plane each method actually produces is measured from the
+profile (zeros of the fitted parabola) and reported beside it.
+
+Proppant disks of radius ``R`` are placed at random without overlap (random
+sequential addition) at area fraction ``c = pi R^2 N_p / w^2`` (29); lattice sites
+inside a disk (plus a margin) are removed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .box import Box
+from .rigid import RigidBodies, disk_members
+from .scene import SceneError
+from .state import FLUID, PROPPANT, WALL, ParticleState
+
+
+@dataclass
+class Channel:
+    """A built channel: particles, rigid bodies and the numbers the analysis needs."""
+
+    state: ParticleState
+    box: Box
+    bodies: RigidBodies | None
+    w: float
+    n_side: int
+    spacing: float
+    member_spacing: float
+    radius: float
+    n_fluid: int
+    n_proppant: int
+    concentration: float
+    rho_f: float
+    rho_s: float
+    m_p: float
+
+    @property
+    def y_bounds(self):
+        """Mobile particles must stay strictly between the inner wall rows."""
+        return (-0.5 * self.spacing, self.w + 0.5 * self.spacing)
+
+
+def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rng: np.random.Generator,
+                max_attempts: int = 20000) -> np.ndarray:
+    """Random sequential addition of ``n`` disks (periodic in x, walls in y), no overlap.
+
+    Centres are at least ``2 radius + gap`` apart (minimum image in x) and at least
+    ``radius + wall_gap`` from each wall.  Raises :class:`SceneError` if a disk finds
+    no place within ``max_attempts`` candidates.
+    """
+    lo, hi = radius + wall_gap, w - radius - wall_gap
+    if n and hi <= lo:
+        raise SceneError("radius_ratio", radius / w, "disks must fit between the walls")
+    centres = np.empty((0, 2))
+    dmin2 = (2 * radius + gap) ** 2
+    batch = 256
+    for k in range(n):
+        placed = False
+        for _ in range(0, max_attempts, batch):
+            cand = np.column_stack([rng.uniform(0, w, batch), rng.uniform(lo, hi, batch)])
+            if len(centres):
+                d = cand[:, None, :] - centres[None, :, :]
+                d[..., 0] -= w * np.rint(d[..., 0] / w)
+                ok = (np.einsum("ijk,ijk->ij", d, d) >= dmin2).all(axis=1)
+            else:
+                ok = np.ones(batch, bool)
+            if ok.any():
+                centres = np.vstack([centres, cand[np.argmax(ok)]])
+                placed = True
+                break
+        if not placed:
+            c_done = np.pi * radius ** 2 * k / w ** 2
+            raise SceneError("concentration", np.pi * radius ** 2 * n / w ** 2,
+                             f"no non-overlapping placement found after disk {k} of {n} "
+                             f"(reached c = {c_done:.3f}); lower the concentration or the radius")
+    return centres
+
+
+def build_channel(*, n_particles: int, concentration: float, spacing: float, member_spacing: float,
+                  mass: float, rng: np.random.Generator, radius_ratio: float = 0.05,
+                  density_ratio: float = 2.0, proppant=None, exclusion: float | None = None,
+                  periodic_y: bool = False) -> Channel:
+    """Build particles for a channel scene.
+
+    Parameters
+    ----------
+    n_particles : int
+        Lattice sites N; the lattice is ``n = round(sqrt(N))`` on a side.
+    concentration : float
+        Target area fraction c (29); the number of disks is ``round(c w^2 / (pi R^2))``.
+    spacing : float
+        Lattice spacing a0 of fluid and wall rows.
+    member_spacing : float
+        Spacing a of the multisphere members (figure 1).
+    mass : float
+        Fluid (and wall) particle mass m.
+    radius_ratio, density_ratio : float
+        R / w and rho_p / rho_f.
+    proppant : sequence of (x, y), optional
+        Explicit disk centres instead of random placement.
+    exclusion : float, optional
+        Lattice sites closer than this to a disk centre are removed (default ``R + 0.3 a``).
+    periodic_y : bool
+        Build a fully periodic box with no walls (for conservation tests).
+    """
+    n = int(round(np.sqrt(n_particles)))
+    w = n * spacing
+    R = radius_ratio * w
+    rho_f = mass / spacing ** 2
+    if proppant is not None:
+        centres = np.asarray(proppant, float).reshape(-1, 2)
+        if len(centres):
+            if ((centres[:, 1] < R) | (centres[:, 1] > w - R)).any() and not periodic_y:
+                raise SceneError("proppant", [list(c) for c in centres],
+                                 f"centres at least R = {R:.4g} from both walls (0 <= y <= w = {w:.4g})")
+            d = centres[:, None] - centres[None]
+            d[..., 0] -= w * np.rint(d[..., 0] / w)
+            if periodic_y:
+                d[..., 1] -= w * np.rint(d[..., 1] / w)
+            dist = np.hypot(d[..., 0], d[..., 1]) + np.eye(len(centres)) * 1e9
+            if (dist < 2 * R).any():
+                raise SceneError("proppant", [list(c) for c in centres],
+                                 f"non-overlapping disks (centres at least 2R = {2 * R:.4g} apart)")
+        centres[:, 0] %= w
+    else:
+        n_p = int(round(concentration * w ** 2 / (np.pi * R ** 2)))
+        centres = place_disks(n_p, R, w, gap=0.5 * member_spacing, wall_gap=0.5 * member_spacing, rng=rng)
+    n_p = len(centres)
+
+    # fluid lattice
+    g = (np.arange(n) + 0.5) * spacing
+    gx, gy = np.meshgrid(g, g)
+    fluid = np.column_stack([gx.ravel(), gy.ravel()])
+    if n_p:
+        excl = R + 0.3 * member_spacing if exclusion is None else exclusion
+        size = [w, w if periodic_y else 1e9]
+        tree = cKDTree(np.column_stack([centres[:, 0] % w, centres[:, 1] % w if periodic_y else centres[:, 1]]),
+                       boxsize=size)
+        dist, _ = tree.query(np.column_stack([fluid[:, 0], fluid[:, 1]]), k=1)
+        fluid = fluid[dist >= excl]
+    n_f = len(fluid)
+
+    parts = [fluid]
+    kinds = [np.full(n_f, FLUID)]
+    masses = [np.full(n_f, mass)]
+    if not periodic_y:
+        rows = np.concatenate([-0.5 - np.arange(2), n + 0.5 + np.arange(2)]) * spacing
+        wx, wy = np.meshgrid(g, rows)
+        walls = np.column_stack([wx.ravel(), wy.ravel()])
+        parts.append(walls)
+        kinds.append(np.full(len(walls), WALL))
+        masses.append(np.full(len(walls), mass))
+    bodies = None
+    m_p = density_ratio * rho_f * np.pi * R ** 2
+    body = [np.full(sum(len(p) for p in parts), -1)]
+    if n_p:
+        offs = disk_members(R, member_spacing)
+        k = len(offs)
+        start = sum(len(p) for p in parts)
+        members = start + np.arange(n_p * k)
+        owner = np.repeat(np.arange(n_p), k)
+        bodies = RigidBodies(members=members, owner=owner, offsets=np.tile(offs, (n_p, 1)),
+                             pos=centres.copy(), vel=np.zeros((n_p, 2)), angle=np.zeros(n_p),
+                             omega=np.zeros(n_p), mass=np.full(n_p, m_p),
+                             inertia=np.full(n_p, 0.5 * m_p * R ** 2), radius=np.full(n_p, R))
+        parts.append(np.zeros((n_p * k, 2)))
+        kinds.append(np.full(n_p * k, PROPPANT))
+        masses.append(np.full(n_p * k, m_p / k))
+        body.append(owner)
+    x = np.concatenate(parts)
+    state = ParticleState(x=x, v=np.zeros_like(x), m=np.concatenate(masses), kind=np.concatenate(kinds),
+                          body=np.concatenate(body))
+    if periodic_y:
+        box = Box(lx=w, y_lo=0.0, y_hi=w, periodic_y=True)
+    else:
+        box = Box(lx=w, y_lo=-2.0 * spacing, y_hi=w + 2.0 * spacing)
+    if bodies is not None:
+        bodies.place(state, box)
+    rho_s = (mass * n_f + m_p * n_p) / w ** 2
+    return Channel(state=state, box=box, bodies=bodies, w=w, n_side=n, spacing=spacing,
+                   member_spacing=member_spacing, radius=R, n_fluid=n_f, n_proppant=n_p,
+                   concentration=np.pi * R ** 2 * n_p / w ** 2, rho_f=rho_f, rho_s=rho_s, m_p=m_p)
+
+
+def poiseuille_velocity(y: np.ndarray, w: float, v_max: float) -> np.ndarray:
+    """Eq. (9) with n = 1 in channel coordinates ``0 <= y <= w``: ``v_max (1 - (2y/w - 1)^2)``."""
+    eta = 2.0 * np.asarray(y) / w - 1.0
+    return v_max * np.clip(1.0 - eta ** 2, 0.0, None)
+
+
+def set_flow_profile(ch: Channel, v_max: float) -> None:
+    """Give fluid and bodies the stream velocity of (9), n = 1; bodies also get the local
+    vorticity ``omega = -1/2 dv/dy``.  Thermal velocities are added by the method."""
+    st = ch.state
+    fl = st.kind == FLUID
+    st.v[fl, 0] += poiseuille_velocity(st.x[fl, 1], ch.w, v_max)
+    if ch.bodies is not None:
+        b = ch.bodies
+        y = b.pos[:, 1]
+        b.vel[:, 0] += poiseuille_velocity(y, ch.w, v_max)
+        b.omega += 0.5 * v_max * 4.0 * (2.0 * y / ch.w - 1.0) / ch.w
+        b.place(st, ch.box)

@@ -1,0 +1,89 @@
+"""Observers attached to a simulation with an interval (``sim.attach(obs, every)``)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .state import FLUID, PROPPANT
+
+
+class COMVelocity:
+    """Centre-of-mass velocity (x component) of all mobile particles, every ``interval`` steps (figure 4)."""
+
+    def __init__(self):
+        self.t: list[float] = []
+        self.v: list[float] = []
+
+    def __call__(self, sim) -> None:
+        self.t.append(sim.time)
+        self.v.append(float(sim.com_velocity()[0]))
+
+    def arrays(self):
+        return np.asarray(self.t), np.asarray(self.v)
+
+
+class VelocityProfile:
+    """Velocity profile across the channel in ``n_layers`` equal layers parallel to the flow.
+
+    Each call bins the x velocity of fluid particles and proppant members by y over
+    ``[0, w]`` and adds to the current block; a block closes every ``block`` calls, so
+    the time average can be taken over the steady part only (:meth:`average`).
+    :meth:`snapshot` records an instantaneous profile (see ``Scene.profile_every``).
+    """
+
+    def __init__(self, w: float, n_layers: int, block: int = 50):
+        self.w, self.n_layers, self.block = float(w), int(n_layers), int(block)
+        self.edges = np.linspace(0.0, self.w, self.n_layers + 1)
+        self.y = 0.5 * (self.edges[1:] + self.edges[:-1])
+        self.block_t: list[float] = []
+        self.block_sum: list[np.ndarray] = []
+        self.block_cnt: list[np.ndarray] = []
+        self._sum = np.zeros(self.n_layers)
+        self._cnt = np.zeros(self.n_layers)
+        self._n = 0
+        self.snapshots: list[dict] = []
+
+    def _bin(self, sim):
+        st = sim.state
+        sel = sim.mobile_idx
+        k = np.floor(st.x[sel, 1] / self.w * self.n_layers).astype(np.intp)
+        ok = (k >= 0) & (k < self.n_layers)
+        s = np.bincount(k[ok], st.v[sel, 0][ok], self.n_layers)
+        c = np.bincount(k[ok], minlength=self.n_layers).astype(float)
+        return s, c
+
+    def __call__(self, sim) -> None:
+        s, c = self._bin(sim)
+        self._sum += s
+        self._cnt += c
+        self._n += 1
+        if self._n == self.block:
+            self.block_t.append(sim.time)
+            self.block_sum.append(self._sum.copy())
+            self.block_cnt.append(self._cnt.copy())
+            self._sum[:] = 0.0
+            self._cnt[:] = 0.0
+            self._n = 0
+
+    def snapshot(self, sim) -> None:
+        """Keep the instantaneous profile ``{time, y, v}``."""
+        s, c = self._bin(sim)
+        self.snapshots.append({"time": float(sim.time), "y": self.y.tolist(),
+                               "v": (s / np.maximum(c, 1)).tolist()})
+
+    def average(self, t_from: float = 0.0):
+        """Time-averaged profile over blocks ending after ``t_from``; also the per-block
+        standard error of each layer.  Returns ``(y, v, v_stderr)``."""
+        t = np.asarray(self.block_t)
+        use = t > t_from
+        if not use.any():
+            use = np.ones(len(t), bool)
+        if not len(t):
+            v = self._sum / np.maximum(self._cnt, 1)
+            return self.y, v, np.full(self.n_layers, np.nan)
+        S = np.asarray(self.block_sum)[use]
+        C = np.asarray(self.block_cnt)[use]
+        v = S.sum(0) / np.maximum(C.sum(0), 1)
+        per = S / np.maximum(C, 1)
+        nb = len(per)
+        err = per.std(0, ddof=1) / np.sqrt(nb) if nb > 1 else np.full(self.n_layers, np.nan)
+        return self.y, v, err

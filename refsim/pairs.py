@@ -1,0 +1,204 @@
+"""Neighbour pairs under the minimum image, with a Verlet skin.
+
+Pairs are stored as two index arrays ``i < j`` (no self pairs, each pair once).
+A :class:`NeighbourList` finds all pairs within ``cutoff + skin`` and reuses them
+until some particle has moved more than half the skin since the last build, so
+every pair closer than ``cutoff`` is always in the list.  Pairs in the skin are
+kept: force kernels must give exactly zero beyond their cut-off.
+
+Two finders are provided and tested equal to brute force:
+:func:`pairs_kdtree` (SciPy's cKDTree with a periodic ``boxsize``) and
+:func:`pairs_cells` (a vectorized NumPy cell list).  ``refsim bench`` measures
+both; the kd-tree is the default because it was faster at every N we measured.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .box import Box
+
+
+def pairs_brute(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
+    """All pairs ``(i, j)``, ``i < j``, with minimum-image distance < ``cutoff``.
+
+    O(N^2) reference used by the tests; returns an (M, 2) array sorted by (i, j).
+    """
+    n = len(x)
+    i, j = np.triu_indices(n, k=1)
+    d = box.displacement(x[i] - x[j])
+    keep = np.einsum("ij,ij->i", d, d) < cutoff * cutoff
+    return np.stack([i[keep], j[keep]], axis=1)
+
+
+def _tree_coords(x: np.ndarray, box: Box, cutoff: float):
+    y0 = box.y_lo
+    if box.periodic_y:
+        pts = np.column_stack([x[:, 0] % box.lx, (x[:, 1] - y0) % box.ly])
+        size = [box.lx, box.ly]
+    else:
+        ymin = min(float(x[:, 1].min()), y0) if len(x) else y0
+        ymax = max(float(x[:, 1].max()), box.y_hi) if len(x) else box.y_hi
+        pts = np.column_stack([x[:, 0] % box.lx, x[:, 1] - ymin])
+        size = [box.lx, (ymax - ymin) + 2.0 * cutoff + 1.0]  # never wraps in y
+    # cKDTree requires 0 <= coordinate < boxsize; '%' can return exactly lx for -0.0-ish input
+    pts[:, 0] = np.where(pts[:, 0] >= box.lx, 0.0, pts[:, 0])
+    if box.periodic_y:
+        pts[:, 1] = np.where(pts[:, 1] >= box.ly, 0.0, pts[:, 1])
+    return pts, size
+
+
+def pairs_kdtree(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
+    """All pairs within ``cutoff`` using ``scipy.spatial.cKDTree`` (periodic boxsize)."""
+    if cutoff * 2 > box.lx or (box.periodic_y and cutoff * 2 > box.ly):
+        raise ValueError(f"cut-off {cutoff:.4g} is more than half the periodic box; "
+                         "the minimum image would be ambiguous")
+    pts, size = _tree_coords(x, box, cutoff)
+    tree = cKDTree(pts, boxsize=size)
+    p = tree.query_pairs(cutoff, output_type="ndarray")
+    return p.astype(np.intp, copy=False)
+
+
+def pairs_cells(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
+    """All pairs within ``cutoff`` by a vectorized cell list.
+
+    Particles are binned in cells of side >= ``cutoff``; each cell is paired with
+    itself and four of its eight neighbours (a half stencil), candidate pairs are
+    expanded with ``np.repeat`` and filtered by distance.
+    """
+    pts, _ = _tree_coords(x, box, cutoff)
+    n = len(pts)
+    nx = max(int(box.lx // cutoff), 1)
+    ly = box.ly if box.periodic_y else pts[:, 1].max() + 1e-12 if n else 1.0
+    ny = max(int(ly // cutoff), 1)
+    if nx < 3 or (box.periodic_y and ny < 3):
+        return pairs_brute(x, box, cutoff)
+    cx = np.minimum((pts[:, 0] / (box.lx / nx)).astype(np.intp), nx - 1)
+    cy = np.minimum((pts[:, 1] / (ly / ny)).astype(np.intp), ny - 1)
+    cell = cy * nx + cx
+    order = np.argsort(cell, kind="stable")
+    counts = np.bincount(cell, minlength=nx * ny)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = []
+    for ox, oy in ((0, 0), (1, 0), (-1, 1), (0, 1), (1, 1)):
+        ncx = (cx + ox) % nx
+        ncy = cy + oy
+        if box.periodic_y:
+            ncy = ncy % ny
+            valid = np.ones(n, bool)
+        else:
+            valid = (ncy >= 0) & (ncy < ny)
+        idx = np.nonzero(valid)[0]
+        nc = ncy[idx] * nx + ncx[idx]
+        cnt = counts[nc]
+        ii = np.repeat(idx, cnt)
+        first = np.repeat(start[nc] - np.concatenate([[0], np.cumsum(cnt)[:-1]]), cnt)
+        jj = order[first + np.arange(len(ii))]
+        if (ox, oy) == (0, 0):
+            keep = jj > ii
+            ii, jj = ii[keep], jj[keep]
+        d = box.displacement(x[ii] - x[jj])
+        keep = np.einsum("ij,ij->i", d, d) < cutoff * cutoff
+        out.append(np.stack([ii[keep], jj[keep]], axis=1))
+    p = np.concatenate(out)
+    p.sort(axis=1)
+    return p
+
+
+FINDERS = {"kdtree": pairs_kdtree, "cells": pairs_cells, "brute": pairs_brute}
+
+
+class Pairs:
+    """The current pair list and its per-step geometry.
+
+    Attributes
+    ----------
+    i, j : ndarray of intp
+        Pair indices, ``i < j``.
+    dr : ndarray, shape (M, 2)
+        Minimum-image separations ``x[i] - x[j]`` (updated by :meth:`update`).
+    r : ndarray, shape (M,)
+        Pair distances.
+    """
+
+    def __init__(self, i: np.ndarray, j: np.ndarray):
+        self.i = np.ascontiguousarray(i, dtype=np.intp)
+        self.j = np.ascontiguousarray(j, dtype=np.intp)
+        self.dr = np.zeros((len(self.i), 2))
+        self.r = np.zeros(len(self.i))
+        self._select: dict = {}
+
+    def __len__(self):
+        return len(self.i)
+
+    def update(self, x: np.ndarray, box: Box) -> None:
+        np.subtract(x[self.i], x[self.j], out=self.dr)
+        box.displacement(self.dr)
+        np.sqrt(np.einsum("ij,ij->i", self.dr, self.dr), out=self.r)
+
+    def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
+        """Indices of the pairs whose (unordered) kind pair is in ``kinds``, cached per build."""
+        sel = self._select.get(key)
+        if sel is None:
+            ki, kj = kind[self.i], kind[self.j]
+            m = np.zeros(len(self.i), bool)
+            for a, b in kinds:
+                m |= ((ki == a) & (kj == b)) | ((ki == b) & (kj == a))
+            sel = np.nonzero(m)[0]
+            if len(sel) == len(self.i):
+                sel = slice(None)
+            self._select[key] = sel
+        return sel
+
+
+class NeighbourList:
+    """Verlet neighbour list: pairs within ``cutoff + skin``, rebuilt on demand.
+
+    Pairs between two fixed particles and between members of the same rigid body
+    are excluded at build time (they never exert forces that matter).
+
+    Parameters
+    ----------
+    cutoff : float
+        Largest interaction range of the force models.
+    skin : float
+        Verlet skin; the list is rebuilt when a particle has moved more than
+        ``skin / 2`` since the last build.
+    finder : {"kdtree", "cells", "brute"}
+    """
+
+    def __init__(self, cutoff: float, skin: float, finder: str = "kdtree"):
+        if cutoff <= 0 or skin < 0:
+            raise ValueError(f"neighbour list needs cutoff > 0 and skin >= 0, got {cutoff}, {skin}")
+        if finder not in FINDERS:
+            raise ValueError(f"finder must be one of {sorted(FINDERS)}, got {finder!r}")
+        self.cutoff, self.skin, self.finder = float(cutoff), float(skin), finder
+        self.pairs: Pairs | None = None
+        self._x0 = None
+        self.n_builds = 0
+        self.n_updates = 0
+
+    def needs_rebuild(self, x: np.ndarray, box: Box) -> bool:
+        if self.pairs is None or self._x0 is None or len(self._x0) != len(x):
+            return True
+        d = box.displacement(x - self._x0)
+        return float(np.max(np.einsum("ij,ij->i", d, d), initial=0.0)) > (0.5 * self.skin) ** 2
+
+    def build(self, state, box: Box) -> Pairs:
+        p = FINDERS[self.finder](state.x, box, self.cutoff + self.skin)
+        i, j = p[:, 0], p[:, 1]
+        keep = ~(state.fixed[i] & state.fixed[j])
+        bi, bj = state.body[i], state.body[j]
+        keep &= ~((bi >= 0) & (bi == bj))
+        self.pairs = Pairs(i[keep], j[keep])
+        self._x0 = state.x.copy()
+        self.n_builds += 1
+        return self.pairs
+
+    def update(self, state, box: Box) -> Pairs:
+        """Rebuild if needed, then refresh separations; returns the current :class:`Pairs`."""
+        if self.needs_rebuild(state.x, box):
+            self.build(state, box)
+        self.pairs.update(state.x, box)
+        self.n_updates += 1
+        return self.pairs

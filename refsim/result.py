@@ -1,0 +1,88 @@
+"""The :class:`Result` of a run, written as ``DIR/result.json`` plus ``DIR/arrays.npz``."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .storage import atomic_write_json, atomic_write_npz, read_json
+
+
+@dataclass
+class Result:
+    """Everything a run reports.  Velocities are x components, along the flow.
+
+    ``v_av`` is the time average of the centre-of-mass velocity over the steady part
+    (equal to the average profile velocity in steady state, section 4), ``mu_eff`` the
+    effective viscosity (12) ``f_p w^2 / (12 v_av)`` with ``f_p = rho_s g`` held fixed
+    by the body-force renormalisation of section 4.  ``*_stderr`` are standard errors
+    from block averaging of the correlated series.
+    """
+
+    method: str
+    concentration: float
+    n_particles: int
+    seed: int
+    steps: int
+    dt: float
+    time: float
+    channel_width: float
+    channel_width_definition: str
+    body_force: float
+    density: float
+    f_p: float
+    v_av: float
+    v_av_stderr: float
+    mu_eff: float
+    mu_eff_stderr: float
+    parabola_deviation: float
+    profile: dict
+    wall_seconds: float
+    particle_steps_per_second: float
+    refsim_version: str
+    steady_from_time: float = 0.0
+    hydrodynamic_width: float = float("nan")
+    v_max: float = float("nan")
+    n_proppant: int = 0
+    concentration_requested: float = 0.0
+    stopped_because: str = ""
+    scene: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)
+    snapshots: list = field(default_factory=list)
+    series: dict = field(default_factory=dict, repr=False)
+
+    def to_dict(self, with_series: bool = False) -> dict:
+        d = asdict(self)
+        if not with_series:
+            d.pop("series")
+        if not self.snapshots:
+            d.pop("snapshots")
+        return d
+
+    def save(self, out) -> Path:
+        """Write ``result.json`` (and ``arrays.npz`` with the series) into folder ``out``, atomically."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        arrays = {k: np.asarray(v) for k, v in self.series.items()}
+        arrays["profile_y"] = np.asarray(self.profile.get("y", []))
+        arrays["profile_v"] = np.asarray(self.profile.get("v", []))
+        atomic_write_npz(out / "arrays.npz", **arrays)
+        atomic_write_json(out / "result.json", self.to_dict())
+        return out / "result.json"
+
+    @classmethod
+    def load(cls, path) -> "Result":
+        path = Path(path)
+        d = read_json(path / "result.json" if path.is_dir() else path)
+        npz = (path if path.is_dir() else path.parent) / "arrays.npz"
+        series = {}
+        if npz.exists():
+            with np.load(npz) as z:
+                series = {k: z[k] for k in z.files if not k.startswith("profile_")}
+        d = {k: (float("nan") if v is None and k in _FLOAT_FIELDS else v) for k, v in d.items()}
+        known = {f for f in cls.__dataclass_fields__}
+        return cls(**{k: v for k, v in d.items() if k in known}, series=series)
+
+
+_FLOAT_FIELDS = {k for k, f in Result.__dataclass_fields__.items() if f.type in ("float", float)}

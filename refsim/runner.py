@@ -1,0 +1,185 @@
+"""Running a scene: the shared loop, stopping rules, checkpoints and the :class:`Result`."""
+from __future__ import annotations
+
+import math
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis
+from .observers import COMVelocity, VelocityProfile
+from .result import Result
+from .storage import atomic_pickle, load_pickle
+
+CHECKPOINT = "checkpoint.pkl"
+
+
+def _version() -> str:
+    from . import __version__
+    return __version__
+
+
+class Run:
+    """A simulation with its observers and stopping rule; picklable as a checkpoint.
+
+    The stopping rule is one of: a fixed number of steps (``scene.steps`` or
+    ``scene.time / dt``), or *until steady*: the run is checked every ``check_every``
+    steps and stops once it has run at least ``min_time`` (the method's estimate of the
+    slowest relaxation), the centre-of-mass series has a detected stationary part
+    (:func:`refsim.analysis.steady_mean`) and the standard error of its mean is below
+    ``rtol * |mean|``; it stops anyway at ``max_time``.
+    """
+
+    def __init__(self, method, scene, sim):
+        self.method_name = method.name
+        self.scene = scene
+        self.sim = sim
+        info = sim.info
+        dt = sim.dt
+        self.com = COMVelocity()
+        self.sample_every = max(1, int(info.get("sample_every", 1)))
+        sim.attach(self.com, self.sample_every)
+        self.profile = VelocityProfile(info["channel_width"], scene.n_layers, block=20)
+        sim.attach(self.profile, max(1, int(info.get("profile_every", 5))))
+        if scene.profile_every:
+            sim.attach(self.profile.snapshot, scene.profile_every)
+        if scene.steps is not None:
+            self.max_steps, self.adaptive = int(scene.steps), False
+        elif scene.time is not None:
+            self.max_steps, self.adaptive = int(math.ceil(scene.time / dt - 1e-9)), False
+        else:
+            max_time = scene.max_time or info["default_max_time"]
+            self.max_steps, self.adaptive = int(math.ceil(max_time / dt)), True
+        self.min_steps = int(math.ceil(info.get("min_time", 0.0) / dt)) if self.adaptive else 0
+        self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
+        self.wall_seconds = 0.0
+        self.stopped_because = ""
+        self.done = False
+
+    # ---------------------------------------------------------------------------
+    def steady_estimate(self):
+        t, v = self.com.arrays()
+        if len(v) < 8:
+            return None, 0
+        return analysis.steady_mean(v)
+
+    def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None):
+        """Run until the stopping rule says so; calls ``progress(run)`` now and then."""
+        sim = self.sim
+        last_ckpt_step, last_ckpt_wall = sim.step_count, _time.monotonic()
+        last_report = 0.0
+        chunk = max(1, min(self.check_every, 200))
+        while not self.done:
+            n = min(chunk, self.max_steps - sim.step_count)
+            if n <= 0:
+                self.stopped_because = self.stopped_because or "reached the requested length"
+                self.done = True
+                break
+            t0 = _time.perf_counter()
+            sim.run(n)
+            self.wall_seconds += _time.perf_counter() - t0
+            if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
+                est, start = self.steady_estimate()
+                if est is not None and start < 0.8 * len(self.com.v) and \
+                        est.stderr <= self.scene.rtol * abs(est.mean):
+                    self.stopped_because = (f"steady state with relative standard error "
+                                            f"{est.stderr / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
+                    self.done = True
+            if sim.step_count >= self.max_steps and not self.done:
+                self.stopped_because = ("reached the requested length" if not self.adaptive else
+                                        "reached max_time before the asked accuracy")
+                self.done = True
+            if checkpoint_dir is not None:
+                due = (checkpoint_every and sim.step_count - last_ckpt_step >= checkpoint_every) or \
+                      (checkpoint_seconds and _time.monotonic() - last_ckpt_wall >= checkpoint_seconds)
+                if due or self.done:
+                    self.save_checkpoint(checkpoint_dir)
+                    last_ckpt_step, last_ckpt_wall = sim.step_count, _time.monotonic()
+            if progress is not None and (self.done or _time.monotonic() - last_report > 1.0):
+                progress(self)
+                last_report = _time.monotonic()
+        return self
+
+    def save_checkpoint(self, folder) -> None:
+        atomic_pickle(Path(folder) / CHECKPOINT, self)
+
+    # ---------------------------------------------------------------------------
+    def result(self) -> Result:
+        sim, info, scene = self.sim, self.sim.info, self.scene
+        t, v = self.com.arrays()
+        est, start = analysis.steady_mean(v) if len(v) >= 8 else (None, 0)
+        if est is None:
+            mean, err = (float(v.mean()) if len(v) else float("nan")), float("nan")
+        else:
+            mean, err = float(est.mean), float(est.stderr)
+        t_from = float(t[start]) if len(t) else 0.0
+        w, f_p = info["channel_width"], info["f_p"]
+        mu = f_p * w ** 2 / (12.0 * mean) if mean else float("nan")
+        mu_err = abs(mu) * err / abs(mean) if mean else float("nan")
+        y, vp, vp_err = self.profile.average(t_from)
+        fit = analysis.fit_parabola(y - 0.5 * w, vp)
+        zeros = getattr(fit, "zeros", (np.nan, np.nan))
+        width = float(abs(zeros[1] - zeros[0])) if np.all(np.isfinite(zeros)) else float("nan")
+        n = sim.state.n
+        return Result(
+            method=self.method_name, concentration=float(info["concentration"]),
+            n_particles=int(n), seed=int(scene.seed), steps=int(sim.step_count), dt=float(sim.dt),
+            time=float(sim.time), channel_width=float(w),
+            channel_width_definition=info.get("channel_width_definition", "w = n a0"),
+            body_force=float(sim.gravity), density=float(info["density"]), f_p=float(f_p),
+            v_av=mean, v_av_stderr=err, mu_eff=float(mu), mu_eff_stderr=float(mu_err),
+            parabola_deviation=float(fit.deviation),
+            profile={"y": y.tolist(), "v": vp.tolist(), "v_stderr": vp_err.tolist()},
+            wall_seconds=float(self.wall_seconds),
+            particle_steps_per_second=float(n * sim.step_count / self.wall_seconds) if self.wall_seconds else 0.0,
+            refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
+            v_max=float(getattr(fit, "v_max", np.nan)), n_proppant=int(info.get("n_proppant", 0)),
+            concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
+            scene=scene.to_dict(), parameters=dict(info.get("parameters", {})),
+            snapshots=list(self.profile.snapshots),
+            series={"time": t, "com_velocity": v},
+        )
+
+
+def start_run(method, scene) -> Run:
+    rng = np.random.default_rng(scene.seed)
+    sim = method.build(scene, rng)
+    return Run(method, scene, sim)
+
+
+def run_simulation(method, scene, *, progress=None, out=None, checkpoint_every=None,
+                   checkpoint_seconds=None) -> Result:
+    """Build ``scene`` with ``method``, run it to its stopping rule and return the :class:`Result`.
+
+    With ``out`` a checkpoint is written there every ``checkpoint_every`` steps or
+    ``checkpoint_seconds`` seconds (default 60 s) and removed once the result is saved.
+    """
+    run = start_run(method, scene)
+    return finish(run, progress=progress, out=out, checkpoint_every=checkpoint_every,
+                  checkpoint_seconds=checkpoint_seconds)
+
+
+def finish(run: Run, *, progress=None, out=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
+    if out is not None and checkpoint_every is None and checkpoint_seconds is None:
+        checkpoint_seconds = 60.0
+    run.advance(progress=progress, checkpoint_dir=out, checkpoint_every=checkpoint_every,
+                checkpoint_seconds=checkpoint_seconds)
+    res = run.result()
+    if out is not None:
+        res.save(out)
+        ck = Path(out) / CHECKPOINT
+        if ck.exists():
+            ck.unlink()
+    return res
+
+
+def resume(out, *, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
+    """Continue a stopped run from ``out/checkpoint.pkl``."""
+    ck = Path(out) / CHECKPOINT
+    if not ck.exists():
+        from .scene import SceneError
+        raise SceneError("resume", str(out), f"a folder holding {CHECKPOINT} of a stopped run")
+    run = load_pickle(ck)
+    return finish(run, progress=progress, out=out, checkpoint_every=checkpoint_every,
+                  checkpoint_seconds=checkpoint_seconds)

@@ -1,0 +1,199 @@
+"""Channel scenes (section 4): what to simulate, validated before any work.
+
+A :class:`Scene` comes from keyword arguments or a TOML file.  Every field is
+checked by :func:`validate`; a bad field raises :class:`SceneError` naming the
+field, the value and what is allowed.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+
+
+class SceneError(ValueError):
+    """A scene field is invalid.  ``field``, ``value`` and ``allowed`` say which and why."""
+
+    def __init__(self, field: str, value, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"{field} = {value!r} is not allowed: {allowed}")
+
+
+INITS = ("poiseuille", "rest", "suspension")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A square channel of side w: periodic in x, two rows of fixed particles as each wall in y.
+
+    Attributes
+    ----------
+    method : str
+        Name of an installed method (``refsim methods``).
+    concentration : float
+        Proppant area fraction c of eq. (29), 0 <= c <= 0.5.
+    n_particles : int
+        Approximate number of lattice sites N (the fluid lattice is round(sqrt N) on a side);
+        the method scales its parameters to N by eqs. (21)-(28).
+    seed : int
+        Seed of the random proppant placement and thermal velocities.
+    steps, time : int or float, optional
+        Run length (at most one of them).  Without either the run stops at steady state
+        once ``v_av`` is known to ``rtol`` (or at ``max_time``).
+    until_steady : bool
+        Stop at steady state with relative standard error ``rtol`` (default when no length given).
+    rtol : float
+        Asked relative standard error of ``v_av`` (hence of ``mu_eff``).
+    max_time : float, optional
+        Cap on simulated time for ``until_steady`` (method default if omitted).
+    init : {"poiseuille", "rest", "suspension"}
+        Start profile: the pure-fluid Poiseuille profile (9) (the paper's), rest, or the
+        Poiseuille profile of the suspension viscosity predicted by fit (34).
+    profile_every : int, optional
+        Keep a velocity-profile snapshot every K steps.
+    body_force : float, optional
+        Body force g per unit mass along x; the method's default (31)/(32) scaled to N if omitted.
+    dt : float, optional
+        Time step; the method chooses from its stability limits if omitted.
+    dt_factor : float, optional
+        Time step as a fraction of t* (the paper: 0.01 for PD, 0.02 for SPH).
+    radius_ratio : float
+        Proppant radius over box side, R/w (the paper: 1/20).
+    density_ratio : float
+        Proppant to fluid density, rho_p/rho_f (the paper: 2).
+    n_layers : int
+        Number of equal layers of the velocity profile.
+    proppant : list of [x, y], optional
+        Explicit proppant centres (overrides the random placement; c follows from it).
+    viscosity_model : {"fit34", "einstein"}
+        Suspension viscosity model used by the analytic method and the ``suspension`` start.
+    """
+
+    method: str = "pd"
+    concentration: float = 0.0
+    n_particles: int = 2500
+    seed: int = 0
+    steps: int | None = None
+    time: float | None = None
+    until_steady: bool = False
+    rtol: float = 0.03
+    max_time: float | None = None
+    init: str = "poiseuille"
+    profile_every: int | None = None
+    body_force: float | None = None
+    dt: float | None = None
+    dt_factor: float | None = None
+    radius_ratio: float = 0.05
+    density_ratio: float = 2.0
+    n_layers: int = 20
+    proppant: tuple | None = None
+    viscosity_model: str = "fit34"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        if d["proppant"] is not None:
+            d["proppant"] = [list(map(float, p)) for p in d["proppant"]]
+        return d
+
+    def replace(self, **kw) -> "Scene":
+        return replace(self, **kw)
+
+
+FIELD_NAMES = tuple(f.name for f in fields(Scene))
+
+
+def _num(name, v, lo=None, hi=None, *, integer=False, lo_open=False, optional=False, allowed=None):
+    if v is None:
+        if optional:
+            return None
+        raise SceneError(name, v, "a value is required")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)
+                                                                  and not float(v).is_integer()):
+        raise SceneError(name, v, allowed or ("an integer" if integer else "a number"))
+    if not math.isfinite(float(v)):
+        raise SceneError(name, v, allowed or "a finite number")
+    ok = True
+    if lo is not None:
+        ok &= (v > lo) if lo_open else (v >= lo)
+    if hi is not None:
+        ok &= v <= hi
+    if not ok:
+        rng = f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        raise SceneError(name, v, allowed or f"a {'integer' if integer else 'number'} in {rng}")
+    return int(v) if integer else float(v)
+
+
+def validate(scene: Scene, methods=None) -> Scene:
+    """Check every field of ``scene``; return a normalised copy or raise :class:`SceneError`.
+
+    ``methods`` is the list of installed method names (checked if given).
+    """
+    s = scene
+    if not isinstance(s.method, str) or not s.method:
+        raise SceneError("method", s.method, "a method name (see `refsim methods`)")
+    if methods is not None and s.method not in methods:
+        raise SceneError("method", s.method, f"one of {', '.join(sorted(methods))}")
+    kw = dict(
+        concentration=_num("concentration", s.concentration, 0.0, 0.5),
+        n_particles=_num("n_particles", s.n_particles, 64, 4_000_000, integer=True),
+        seed=_num("seed", s.seed, 0, 2**63 - 1, integer=True),
+        steps=_num("steps", s.steps, 1, 10**9, integer=True, optional=True),
+        time=_num("time", s.time, 0.0, 1e9, lo_open=True, optional=True),
+        rtol=_num("rtol", s.rtol, 1e-4, 0.5),
+        max_time=_num("max_time", s.max_time, 0.0, 1e9, lo_open=True, optional=True),
+        profile_every=_num("profile_every", s.profile_every, 1, 10**9, integer=True, optional=True),
+        body_force=_num("body_force", s.body_force, 0.0, 1.0, optional=True),
+        dt=_num("dt", s.dt, 0.0, 100.0, lo_open=True, optional=True),
+        dt_factor=_num("dt_factor", s.dt_factor, 0.0, 1.0, lo_open=True, optional=True),
+        radius_ratio=_num("radius_ratio", s.radius_ratio, 0.0, 0.25, lo_open=True),
+        density_ratio=_num("density_ratio", s.density_ratio, 0.0, 100.0, lo_open=True),
+        n_layers=_num("n_layers", s.n_layers, 2, 1000, integer=True),
+    )
+    if not isinstance(s.until_steady, bool):
+        raise SceneError("until_steady", s.until_steady, "true or false")
+    if s.steps is not None and s.time is not None:
+        raise SceneError("time", s.time, "give steps or time, not both")
+    if s.until_steady and (s.steps is not None or s.time is not None):
+        raise SceneError("until_steady", s.until_steady, "not together with steps or time")
+    if s.dt is not None and s.dt_factor is not None:
+        raise SceneError("dt_factor", s.dt_factor, "give dt or dt_factor, not both")
+    if s.init not in INITS:
+        raise SceneError("init", s.init, f"one of {', '.join(INITS)}")
+    if s.viscosity_model not in ("fit34", "einstein"):
+        raise SceneError("viscosity_model", s.viscosity_model, "one of fit34, einstein")
+    prop = s.proppant
+    if prop is not None:
+        try:
+            prop = tuple((float(p[0]), float(p[1])) for p in prop)
+            bad = any(len(p) != 2 for p in s.proppant)
+        except (TypeError, ValueError, IndexError, KeyError):
+            bad = True
+        if bad or not all(math.isfinite(c) for p in prop for c in p):
+            raise SceneError("proppant", s.proppant, "a list of [x, y] pairs of finite numbers")
+    kw["proppant"] = prop
+    return replace(s, **kw)
+
+
+def scene_from_mapping(data: dict, **overrides) -> Scene:
+    """Build a scene from a mapping (e.g. parsed TOML), rejecting unknown keys."""
+    if not isinstance(data, dict):
+        raise SceneError("scene", data, "a table of fields")
+    data = {**data, **{k: v for k, v in overrides.items() if v is not None}}
+    for k in data:
+        if k not in FIELD_NAMES:
+            raise SceneError(k, data[k], f"a known field: {', '.join(FIELD_NAMES)}")
+    return Scene(**data)
+
+
+def load_scene(path) -> Scene:
+    """Read a scene from a TOML file (top-level keys or a ``[scene]`` table)."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise SceneError("scene file", str(path), "an existing TOML file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError("scene file", str(path), f"valid TOML ({exc})") from None
+    if set(data) == {"scene"}:
+        data = data["scene"]
+    return scene_from_mapping(data)

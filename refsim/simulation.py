@@ -1,0 +1,262 @@
+"""The run loop shared by every particle method: pairs -> forces -> integrate -> thermostat -> observe."""
+from __future__ import annotations
+
+import numpy as np
+
+from .box import Box
+from .interfaces import ForceModel, Integrator, Thermostat
+from .pairs import NeighbourList
+from .rigid import RigidBodies
+from .state import ParticleState
+
+
+class DivergenceError(RuntimeError):
+    """A run became unphysical.  ``step``, ``cause`` and ``particles`` say when, why and who;
+    the simulation has been put back to its last good state (``sim.step_count`` tells which)."""
+
+    def __init__(self, step: int, cause: str, particles=(), hint: str = ""):
+        self.step, self.cause, self.particles, self.hint = step, cause, list(particles)[:10], hint
+        who = f" (particles {self.particles})" if self.particles else ""
+        msg = f"run diverged at step {step}: {cause}{who}"
+        super().__init__(msg + (f"; likely cause: {hint}" if hint else ""))
+
+
+class LeapFrog(Integrator):
+    """Leap-frog (kick-drift-kick, i.e. velocity Verlet) for free particles and rigid bodies.
+
+    ``v(t+dt/2) = v(t) + dt/2 a(t)``, ``x(t+dt) = x(t) + dt v(t+dt/2)``,
+    ``v(t+dt) = v(t+dt/2) + dt/2 a(t+dt)``; bodies follow eq. (15) with the same
+    scheme for (position, velocity) and (angle, angular velocity).  Time reversible
+    and symplectic for conservative forces; conserves linear momentum exactly and
+    angular momentum exactly for central pair forces in an open box.
+    """
+
+    name = "leapfrog"
+
+    def _kick(self, sim, h):
+        st = sim.state
+        free = sim.free_idx
+        st.v[free] += h * st.f[free] / st.m[free, None]
+        if sim.bodies is not None:
+            sim.bodies.kick(st.f, h)
+
+    def step(self, sim) -> None:
+        h = 0.5 * self.dt
+        st = sim.state
+        if sim.needs_forces:
+            sim.compute_forces()
+        self._kick(sim, h)
+        free = sim.free_idx
+        st.x[free] = _wrap_rows(st.x[free] + self.dt * st.v[free], sim.box)
+        if sim.bodies is not None:
+            sim.bodies.drift(self.dt, sim.box)
+            sim.bodies.place(st, sim.box)
+        sim.compute_forces()
+        self._kick(sim, h)
+        if sim.bodies is not None:
+            sim.bodies.place(st, sim.box)
+
+
+def _wrap_rows(x, box: Box):
+    x[:, 0] %= box.lx
+    if box.periodic_y:
+        x[:, 1] = box.y_lo + (x[:, 1] - box.y_lo) % box.ly
+    return x
+
+
+class Simulation:
+    """A particle system with everything needed to advance it.
+
+    Parameters
+    ----------
+    state : ParticleState
+    box : Box
+    forces : list of ForceModel
+    integrator : Integrator
+    thermostat : Thermostat or None
+    bodies : RigidBodies or None
+    gravity : float
+        Body force per unit mass along x (``g`` of eq. 15/27), applied to mobile particles.
+    skin : float
+        Verlet skin of the neighbour list.
+    rng : numpy.random.Generator
+    info : dict
+        Method-specific numbers the analysis needs (``channel_width``, ``f_p``, ``density``,
+        ``sound_speed``, ...).
+    """
+
+    def __init__(self, state: ParticleState, box: Box, forces: list[ForceModel], integrator: Integrator,
+                 thermostat: Thermostat | None = None, bodies: RigidBodies | None = None,
+                 gravity: float = 0.0, skin: float = 0.0, rng: np.random.Generator | None = None,
+                 info: dict | None = None, finder: str = "kdtree"):
+        self.state, self.box, self.forces = state, box, list(forces)
+        self.integrator, self.thermostat, self.bodies = integrator, thermostat, bodies
+        self.gravity = float(gravity)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.info = dict(info or {})
+        cutoff = max((fm.cutoff for fm in self.forces), default=1.0)
+        self.nlist = NeighbourList(cutoff, skin, finder)
+        self.step_count = 0
+        self.time = 0.0
+        self.potential_energy = 0.0
+        self.needs_forces = True
+        self.observers: list = []
+        self.watch_every = 10
+        self.speed_limit = np.inf
+        self._last_good = None
+        self.refresh_masks()
+
+    # --- bookkeeping -------------------------------------------------------------
+    def refresh_masks(self) -> None:
+        """Recompute cached index sets after the particle set changed."""
+        st = self.state
+        self.free_idx = np.nonzero(st.free)[0]
+        self.mobile_idx = np.nonzero(st.mobile)[0]
+        self.needs_forces = True
+        self.nlist.pairs = None
+
+    @property
+    def dt(self) -> float:
+        return self.integrator.dt
+
+    def attach(self, observer, interval: int = 1) -> None:
+        """Call ``observer(sim)`` every ``interval`` steps (and once now, at step 0 if it wants)."""
+        if interval < 1:
+            raise ValueError(f"observer interval must be >= 1, got {interval}")
+        self.observers.append((observer, int(interval)))
+
+    # --- physics -----------------------------------------------------------------
+    def compute_forces(self) -> None:
+        st = self.state
+        pairs = self.nlist.update(st, self.box)
+        st.f.fill(0.0)
+        pe = 0.0
+        for k, fm in enumerate(self.forces):
+            sel = pairs.select(k, st.kind, fm.kinds)
+            pe += fm.add_forces(st, pairs, sel)
+        if self.gravity:
+            st.f[self.mobile_idx, 0] += st.m[self.mobile_idx] * self.gravity
+        self.potential_energy = pe
+        self.needs_forces = False
+
+    def step(self) -> None:
+        self.integrator.step(self)
+        if self.thermostat is not None:
+            self.thermostat.apply(self)
+            if self.bodies is not None:
+                self.bodies.place(self.state, self.box)
+        self.step_count += 1
+        self.time += self.dt
+        if self.step_count % self.watch_every == 0:
+            self.watch()
+        for obs, every in self.observers:
+            if self.step_count % every == 0:
+                obs(self)
+
+    def run(self, n_steps: int, callback=None, callback_every: int = 100) -> None:
+        """Advance ``n_steps`` steps, calling ``callback(sim)`` every ``callback_every`` steps."""
+        for k in range(int(n_steps)):
+            self.step()
+            if callback is not None and (k + 1) % callback_every == 0:
+                callback(self)
+
+    # --- diagnostics -------------------------------------------------------------
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum of free particles and rigid bodies."""
+        st = self.state
+        p = (st.m[self.free_idx, None] * st.v[self.free_idx]).sum(axis=0)
+        if self.bodies is not None:
+            p = p + self.bodies.momentum()
+        return p
+
+    def angular_momentum(self) -> float:
+        st = self.state
+        x, v, m = st.x[self.free_idx], st.v[self.free_idx], st.m[self.free_idx]
+        L = float(np.sum(m * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])))
+        if self.bodies is not None:
+            L += self.bodies.angular_momentum()
+        return L
+
+    def kinetic_energy(self) -> float:
+        st = self.state
+        f = self.free_idx
+        ke = 0.5 * float(np.sum(st.m[f] * np.einsum("ij,ij->i", st.v[f], st.v[f])))
+        if self.bodies is not None:
+            ke += self.bodies.kinetic_energy()
+        return ke
+
+    def total_energy(self) -> float:
+        if self.needs_forces:
+            self.compute_forces()
+        return self.kinetic_energy() + self.potential_energy
+
+    def com_velocity(self) -> np.ndarray:
+        """Centre-of-mass velocity of all mobile particles (fluid and proppant), figure 4."""
+        st = self.state
+        f = self.free_idx
+        M = st.m[f].sum()
+        p = (st.m[f, None] * st.v[f]).sum(axis=0)
+        if self.bodies is not None:
+            M += self.bodies.mass.sum()
+            p = p + self.bodies.momentum()
+        return p / M
+
+    def watch(self) -> None:
+        """Cheap divergence checks; on failure restore the last good state and raise."""
+        st = self.state
+        msg, who, hint = None, (), ""
+        bad = ~np.isfinite(st.x).all(axis=1) | ~np.isfinite(st.v).all(axis=1)
+        if bad.any():
+            msg, who, hint = "NaN or inf in positions or velocities", np.nonzero(bad)[0], "time step too large"
+        else:
+            sp2 = np.einsum("ij,ij->i", st.v, st.v)
+            fast = sp2 > self.speed_limit ** 2
+            if fast.any():
+                msg = f"particle speed {np.sqrt(sp2.max()):.3g} beyond the limit {self.speed_limit:.3g}"
+                who, hint = np.nonzero(fast)[0], "time step too large or particles overlapping at the start"
+            elif not self.box.periodic_y:
+                lo, hi = self.info.get("y_bounds", (self.box.y_lo, self.box.y_hi))
+                out = st.mobile & ((st.x[:, 1] < lo) | (st.x[:, 1] > hi))
+                if out.any():
+                    msg, who = "particle passed through a wall", np.nonzero(out)[0]
+                    hint = "time step too large or body force too strong"
+        if msg is None and self.bodies is not None and self.bodies.n > 1:
+            gap, i, j = self.bodies.min_gap(self.box)
+            tol = self.info.get("overlap_tolerance", np.inf)
+            if gap < -tol:
+                msg, who = f"proppant bodies {i} and {j} overlap by {-gap:.3g}", ()
+                hint = "overlap at start or time step too large"
+        if msg is None:
+            for fm in self.forces:
+                m = fm.check(st)
+                if m:
+                    msg, hint = m, "time step too large"
+                    break
+        if msg is not None:
+            step = self.step_count
+            if self._last_good is not None:
+                self.restore(self._last_good)
+            raise DivergenceError(step, msg, who, hint)
+        self._last_good = self.snapshot()
+
+    def snapshot(self) -> dict:
+        b = self.bodies
+        snap = {"x": self.state.x.copy(), "v": self.state.v.copy(), "step": self.step_count, "time": self.time}
+        if b is not None:
+            snap.update(pos=b.pos.copy(), vel=b.vel.copy(), angle=b.angle.copy(), omega=b.omega.copy())
+        return snap
+
+    def restore(self, snap: dict) -> None:
+        self.state.x[:] = snap["x"]
+        self.state.v[:] = snap["v"]
+        self.step_count, self.time = snap["step"], snap["time"]
+        if self.bodies is not None:
+            for k in ("pos", "vel", "angle", "omega"):
+                getattr(self.bodies, k)[:] = snap[k]
+        self.needs_forces = True
+        self.nlist.pairs = None
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_last_good"] = None
+        return d
