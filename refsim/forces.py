@@ -1,0 +1,124 @@
+"""Pair forces shared by more than one method, and the pair-accumulation primitive.
+
+The spline force (14) lives in the core rather than in the ``pd`` plugin because
+the SPH method uses it too, for proppant-fluid and proppant-proppant contacts
+(section 3.2).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .interfaces import ForceModel
+from .state import FLUID, PROPPANT, WALL
+
+
+def accumulate(f: np.ndarray, i: np.ndarray, j: np.ndarray, fij: np.ndarray) -> None:
+    """Add pair forces ``fij`` (force on ``i`` due to ``j``) to ``f[i]`` and subtract from ``f[j]``.
+
+    Uses ``np.bincount`` with weights (much faster than ``np.add.at``); exact Newton's
+    third law by construction.
+    """
+    n = len(f)
+    for d in range(f.shape[1]):
+        f[:, d] += np.bincount(i, fij[:, d], n) - np.bincount(j, fij[:, d], n)
+
+
+class SplineForce(ForceModel):
+    """The spline pair force of eq. (14) (Krivtsov's LJ-type spline potential).
+
+    ``F_ij = f k(r) [(a/r)^13 - (a/r)^7] e_ij`` with ``e_ij = r_ij / r`` and
+
+    ``k(r) = 1`` for ``r <= b``, ``(1 - ((r^2 - b^2)/(a_cut^2 - b^2))^2)^2`` for ``b < r < a_cut``,
+    ``0`` beyond, where ``b = (13/7)^(1/6) a`` is the inflection point of the LJ potential
+    (the point of strongest attraction), so the force and its slope go smoothly to zero.
+
+    The paper prints the prefactor as ``f/a`` times the vector ``r_ij``; with the vector
+    that would shift the strongest attraction to ``2^(1/6) a`` and make ``b`` not special.
+    We read ``r_ij`` as the unit vector scaled by ``a``: the force magnitude at the
+    well is ``f [(a/r)^13 - (a/r)^7]``, the LJ well depth is ``D = f a / 12``, the bond
+    stiffness is ``6 f / a`` and the sound speed ``sqrt(6 f a / m)`` as in section 3.3.
+
+    Parameters
+    ----------
+    a : float
+        Equilibrium distance.
+    f : float
+        Force constant.
+    cutoff : float
+        a_cut (2.1 a for PD).  ``cutoff <= b`` gives a force truncated sharply at
+        ``cutoff`` (with ``cutoff = a``: the purely repulsive proppant-proppant contact).
+    kinds : tuple of kind pairs
+    """
+
+    name = "spline"
+
+    def __init__(self, a: float, f: float, cutoff: float,
+                 kinds=((FLUID, FLUID), (FLUID, WALL), (FLUID, PROPPANT), (PROPPANT, WALL))):
+        if not (a > 0 and f > 0 and cutoff > 0):
+            raise ValueError(f"spline force needs a, f, cutoff > 0, got {a}, {f}, {cutoff}")
+        self.a, self.f, self.cutoff = float(a), float(f), float(cutoff)
+        self.b = (13.0 / 7.0) ** (1.0 / 6.0) * self.a
+        self.kinds = tuple(kinds)
+        #: return the potential energy from add_forces (costly; for diagnostics and tests)
+        self.compute_energy = False
+
+    @classmethod
+    def example(cls):
+        return cls(a=1.0, f=1.0, cutoff=2.1, kinds=((FLUID, FLUID), (FLUID, PROPPANT), (PROPPANT, PROPPANT)))
+
+    def magnitude(self, r: np.ndarray) -> np.ndarray:
+        """Signed force magnitude along ``e_ij`` (positive = repulsive), branch free."""
+        q = self.a / r
+        q7 = q ** 7
+        if self.cutoff > self.b:
+            s = (r * r - self.b ** 2) / (self.cutoff ** 2 - self.b ** 2)
+            k = (1.0 - np.clip(s, 0.0, 1.0) ** 2) ** 2
+        else:
+            k = (r < self.cutoff).astype(float)
+        return self.f * k * (q7 * q7 / q - q7)
+
+    def potential(self, r: np.ndarray) -> np.ndarray:
+        """Pair potential: integral of the force from ``r`` to the cut-off (numerical, for
+        energy diagnostics).  Gauss-Legendre on [r, cutoff], exact to ~1e-12 of f a."""
+        r = np.asarray(r, float)
+        xg, wg = np.polynomial.legendre.leggauss(24)
+        rc = np.maximum(r, 0)
+        lo = np.minimum(rc, self.cutoff)
+        out = np.zeros_like(lo)
+        # split at b to integrate the smooth pieces separately
+        for lo_, hi_ in ((lo, np.maximum(lo, np.minimum(self.b, self.cutoff))),
+                         (np.maximum(lo, np.minimum(self.b, self.cutoff)), np.full_like(lo, self.cutoff))):
+            half = 0.5 * (hi_ - lo_)
+            mid = 0.5 * (hi_ + lo_)
+            pts = mid[..., None] + half[..., None] * xg
+            out += half * (self.magnitude(np.maximum(pts, 1e-12)) * wg).sum(-1)
+        return out
+
+    def add_forces(self, state, pairs, sel) -> float:
+        r = pairs.r[sel]
+        fm = self.magnitude(r) / r
+        accumulate(state.f, pairs.i[sel], pairs.j[sel], pairs.dr[sel] * fm[:, None])
+        return float(self.potential(r).sum()) if self.compute_energy else 0.0
+
+
+def spline_forces_plain(x, a, f, cutoff, box):
+    """Readable double loop over all pairs computing eq. (14) (teaching reference, O(N^2))."""
+    n = len(x)
+    F = np.zeros((n, 2))
+    b = (13.0 / 7.0) ** (1.0 / 6.0) * a
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = box.displacement(x[i] - x[j])
+            r = float(np.hypot(d[0], d[1]))
+            if r >= cutoff:
+                continue
+            if r <= b:
+                k = 1.0
+            elif cutoff > b:
+                k = (1.0 - ((r * r - b * b) / (cutoff * cutoff - b * b)) ** 2) ** 2
+            else:
+                k = 0.0
+            fij = f * k * ((a / r) ** 13 - (a / r) ** 7) * d / r
+            F[i] += fij
+            F[j] -= fij
+    return F
