@@ -108,7 +108,8 @@ def cmd_methods(a) -> int:
     table = methods()
     width = max((len(k) for k in table), default=4)
     for name, (cls, plugin) in sorted(table.items()):
-        print(f"{name:<{width}}  plugin {plugin:<18} {getattr(cls, 'description', '')}")
+        src = f"plugin {plugin} ({cls.__module__.split('.')[0]})"
+        print(f"{name:<{width}}  {src:<34} {getattr(cls, 'description', '')}")
     return 0
 
 
