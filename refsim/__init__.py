@@ -37,14 +37,12 @@ def make_scene(scene=None, **fields) -> Scene:
     from .scene import scene_from_mapping
     if "particles" in fields:
         fields["n_particles"] = fields.pop("particles")
+    given = {k: v for k, v in fields.items() if v is not None}
+    scene_from_mapping(given)  # rejects unknown keywords
     if scene is None:
-        sc = scene_from_mapping({k: v for k, v in fields.items() if v is not None})
-    elif isinstance(scene, Scene):
-        sc = scene.replace(**{k: v for k, v in fields.items() if v is not None}) if fields else scene
+        sc = Scene(**given)
     else:
-        sc = load_scene(scene)
-        if fields:
-            sc = scene_from_mapping({**sc.to_dict(), **{k: v for k, v in fields.items() if v is not None}})
+        sc = (scene if isinstance(scene, Scene) else load_scene(scene)).replace(**given)
     sc = validate(sc, methods=list(_methods()))
     get_method(sc.method).validate(sc)
     return sc

@@ -13,6 +13,13 @@ class UsageError(SceneError):
     pass
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (exit code 2), like every other bad input."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def check_out_folder(out, scene, overwrite: bool = False) -> None:
     """Refuse to mix runs: ``out`` may be new, empty, or hold a result/checkpoint of the same scene."""
     out = Path(out)
@@ -115,7 +122,7 @@ def cmd_methods(a) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
-    p = argparse.ArgumentParser(prog="refsim", description=(
+    p = _Parser(prog="refsim", description=(
         "Particle dynamics and SPH of a proppant suspension in a narrow channel "
         "(reference implementation)."))
     p.add_argument("--version", action="version", version=f"refsim {__version__}")
@@ -135,7 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    try:
+        a = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code or 0)
     try:
         return int(a.func(a) or 0)
     except SceneError as exc:

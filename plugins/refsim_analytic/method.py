@@ -1,9 +1,80 @@
+"""The closed-form `analytic` method: Poiseuille flow (9)-(12) of a Newtonian suspension whose
+viscosity follows Einstein's law (1) (2D, beta = 2) or the paper's fit (34).
+
+It answers a channel scene through the same :class:`refsim.Result` as the particle methods,
+in milliseconds: the profile is (9) with n = 1, ``v_av`` is (10), ``mu_eff`` is (12) and
+equals ``mu_s(c)`` exactly.  The fluid is the SPH fluid of (30), (32) (rho_f = 1, nu = 0.4225,
+g = 2e-4, w = sqrt(N) a0 with a0 scaled to N by (21)), so its numbers are directly comparable
+with ``sph`` runs.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from refsim import theory
 from refsim.interfaces import Method
+from refsim.result import Result
+from refsim.scene import SceneError
+
+N0, A0, RHO_F, NU, G0 = 4e4, 0.3, 1.0, 0.23 * 2.5 * 0.3 * np.sqrt(6.0), 2.0e-4
+
+
+def relative_viscosity(c, model: str = "fit34"):
+    """mu_s(c) / mu_s(0) by Einstein (1) in 2D or the fit (34)."""
+    if model == "einstein":
+        return theory.einstein(c, dim=2)
+    if model == "fit34":
+        return theory.fit34(c)
+    raise SceneError("viscosity_model", model, "one of fit34, einstein")
 
 
 class AnalyticMethod(Method):
+    """Closed-form Poiseuille profile of a Newtonian suspension (section 2)."""
+
     name = "analytic"
-    description = "(not implemented yet)"
+    description = "closed-form Poiseuille flow (9)-(12), viscosity by Einstein (1) or fit (34)"
 
     def build(self, scene, rng):
-        raise NotImplementedError
+        raise NotImplementedError("the analytic method answers in closed form; call run()")
+
+    def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
+        t0 = time.perf_counter()
+        n_side = int(round(np.sqrt(scene.n_particles)))
+        a0 = A0 * np.sqrt(N0 / scene.n_particles)
+        w = n_side * a0
+        g0 = G0 if scene.body_force is None else scene.body_force
+        f_p = RHO_F * g0                      # rho_s g is held fixed at every c (section 4)
+        mu0 = NU * RHO_F
+        mu = mu0 * float(relative_viscosity(scene.concentration, scene.viscosity_model))
+        edges = np.linspace(0.0, w, scene.n_layers + 1)
+        y = 0.5 * (edges[1:] + edges[:-1])
+        # layer averages of the parabola (exact), as a particle method's layers would give
+        vm = float(theory.v_max(f_p, w, mu, 1.0))
+        eta_lo, eta_hi = 2 * edges[:-1] / w - 1, 2 * edges[1:] / w - 1
+        v = vm * (1 - (eta_hi ** 3 - eta_lo ** 3) / (3 * (eta_hi - eta_lo)))
+        v_av = float(theory.v_average(f_p, w, mu, 1.0))
+        rho_s = RHO_F * (1 + (scene.density_ratio - 1) * scene.concentration)
+        res = Result(
+            method=self.name, concentration=float(scene.concentration), n_particles=int(scene.n_particles),
+            seed=int(scene.seed), steps=0, dt=0.0, time=0.0, channel_width=float(w),
+            channel_width_definition="w = round(sqrt(N)) a0, the no-slip planes of the analytic profile",
+            body_force=float(f_p / rho_s), density=float(rho_s), f_p=float(f_p), v_av=v_av, v_av_stderr=0.0,
+            mu_eff=float(theory.effective_viscosity(f_p, w, v_av)), mu_eff_stderr=0.0,
+            parabola_deviation=0.0, profile={"y": y.tolist(), "v": v.tolist(), "v_stderr": [0.0] * len(y)},
+            wall_seconds=time.perf_counter() - t0, particle_steps_per_second=0.0,
+            refsim_version=_version(), hydrodynamic_width=float(w), v_max=vm,
+            concentration_requested=float(scene.concentration), stopped_because="closed form",
+            scene=scene.to_dict(),
+            parameters={"nu": NU, "rho_f": RHO_F, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
+                        "viscosity_model": scene.viscosity_model},
+        )
+        if out is not None:
+            res.save(out)
+        return res
+
+
+def _version():
+    from refsim import __version__
+    return __version__
