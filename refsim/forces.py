@@ -59,6 +59,8 @@ class SplineForce(ForceModel):
         self.a, self.f, self.cutoff = float(a), float(f), float(cutoff)
         self.b = (13.0 / 7.0) ** (1.0 / 6.0) * self.a
         self.kinds = tuple(kinds)
+        self.typical_spacing = self.a          # for the verification kit
+        self.typical_dt = 0.01 * 2 * np.pi * np.sqrt(self.a / (6 * self.f))  # 0.01 t* at unit mass
         #: return the potential energy from add_forces (costly; for diagnostics and tests)
         self.compute_energy = False
 

@@ -18,6 +18,8 @@ def get_plugin_manager(*, refresh: bool = False) -> pluggy.PluginManager:
     if _PM is None or refresh:
         pm = pluggy.PluginManager("refsim")
         pm.add_hookspecs(hookspecs)
+        from . import builtin
+        pm.register(builtin, name="refsim-core")
         pm.load_setuptools_entrypoints("refsim")
         _PM = pm
     return _PM

@@ -216,20 +216,24 @@ def test_fit_power_law_exact_without_noise(n, M, w, k):
 @pytest.mark.property
 @pytest.mark.parametrize("weighted", [False, True])
 def test_fit_power_law_interval_coverage(weighted):
-    # multiplicative log-normal noise (5%), 200 datasets of 6 forces: the 95% intervals of n and M
-    # contain the truth in a fraction in [0.88, 0.99].
+    # multiplicative log-normal noise (5%), 200 datasets of 6 forces in the paper's range
+    # (w ~ 59, f_p ~ 1e-4): the 95% intervals of n and M contain the truth in a fraction in
+    # [0.88, 0.99], and the delta-method errors (root mean square over datasets, as the residual
+    # variance is unbiased) match the spread of the estimates within 20%.
     rng = np.random.default_rng(99 + weighted)
-    n, M, w, sig = 0.7, 1.5, 2.0, 0.05
-    f_p = np.geomspace(0.1, 10, 6)
+    n, M, w, sig = 0.7, 0.28, 58.8, 0.05
+    f_p = np.geomspace(2e-5, 2e-4, 6)
     v0 = th.v_average(f_p, w, M, n)
-    hit_n = hit_M = 0
+    fits = []
     for _ in range(200):
         v = v0 * np.exp(rng.normal(0, sig, f_p.size))
-        fit = an.fit_power_law(f_p, v, w, v_err=sig * v if weighted else None)
-        hit_n += fit.n_ci[0] <= n <= fit.n_ci[1]
-        hit_M += fit.M_ci[0] <= M <= fit.M_ci[1]
-    assert 0.88 <= hit_n / 200 <= 0.99
-    assert 0.88 <= hit_M / 200 <= 0.99
+        fits.append(an.fit_power_law(f_p, v, w, v_err=sig * v if weighted else None))
+    assert 0.88 <= np.mean([f.n_ci[0] <= n <= f.n_ci[1] for f in fits]) <= 0.99
+    assert 0.88 <= np.mean([f.M_ci[0] <= M <= f.M_ci[1] for f in fits]) <= 0.99
+    ln_m = np.log([f.M for f in fits])
+    rms = lambda a: np.sqrt(np.mean(np.square(a)))  # noqa: E731
+    assert rms([f.M_err / f.M for f in fits]) == pytest.approx(np.std(ln_m, ddof=1), rel=0.2)
+    assert rms([f.n_err for f in fits]) == pytest.approx(np.std([f.n for f in fits], ddof=1), rel=0.2)
 
 
 @pytest.mark.property

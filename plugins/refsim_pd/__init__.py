@@ -1,16 +1,23 @@
-"""Built-in refsim plugin: the `pd` method (stub until implemented)."""
+"""Built-in refsim plugin: the particle-dynamics method ``pd`` (section 3.1 of the paper).
+
+The fluid is a set of particles interacting by the spline force (14), proppant disks are
+rigid multisphere bodies (15), the heat of the shear flow is taken out by a Berendsen
+thermostat in a stripe at the left of the box (16); parameters (30)-(31) are scaled to
+the number of particles by (21)-(28) (:mod:`refsim_pd.params`).
+"""
 from refsim import hookimpl
-from refsim.interfaces import Method
 
+from .method import PDMethod
+from .thermostat import StripeBerendsen
 
-class PDMethod(Method):
-    name = "pd"
-    description = "(not implemented yet)"
-
-    def build(self, scene, rng):
-        raise NotImplementedError("pd is not implemented yet")
+__all__ = ["PDMethod", "StripeBerendsen"]
 
 
 @hookimpl
 def refsim_register_methods():
     return [PDMethod]
+
+
+@hookimpl
+def refsim_register_thermostats():
+    return [StripeBerendsen]

@@ -1,0 +1,124 @@
+"""The ``pd`` method: particle dynamics with multisphere proppant (section 3.1)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from refsim.channel import build_channel, set_flow_profile
+from refsim.forces import SplineForce
+from refsim.interfaces import Method
+from refsim.scene import SceneError
+from refsim.simulation import LeapFrog, Simulation
+from refsim.state import FLUID, PROPPANT, WALL
+from refsim.theory import einstein, fit34
+
+from . import params as P
+from .thermostat import StripeBerendsen
+
+#: Smallest proppant radius over a that still gives a two-ring multisphere disk (figure 1).
+MIN_R_OVER_A = 1.5
+
+
+def pd_forces(p: P.PDParameters, with_proppant: bool, walls: bool = True) -> list:
+    """Force models of a PD scene.
+
+    The spline force (14) with cut-off 2.1 a acts fluid-fluid, fluid-wall and fluid-proppant
+    member.  Solid-solid contacts (members of different bodies, members and wall particles)
+    use (14) truncated at r = a, where the force vanishes: purely repulsive, as section 3.2
+    prescribes for proppant-proppant, so disks neither overlap, enter a wall, nor stick to one.
+    """
+    kinds = [(FLUID, FLUID)] + ([(FLUID, WALL)] if walls else []) + ([(FLUID, PROPPANT)] if with_proppant else [])
+    forces = [SplineForce(p.a, p.f, p.a_cut, kinds=tuple(kinds))]
+    if with_proppant:
+        contact = [(PROPPANT, PROPPANT)] + ([(PROPPANT, WALL)] if walls else [])
+        forces.append(SplineForce(p.a, p.f, p.a, kinds=tuple(contact)))
+    return forces
+
+
+def thermal_velocities(n: int, v0: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` velocities of magnitude ``v0`` in uniformly random directions, net momentum removed.
+
+    The paper's "uniformly distributed random velocities" (section 4) are read as uniform
+    directions with a fixed speed v0 = 0.14 v_s, giving exactly m v0^2 / 2 per particle before
+    the mean (a 1/n correction) is subtracted.
+    """
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    v = v0 * np.column_stack([np.cos(phi), np.sin(phi)])
+    if n:
+        v -= v.mean(axis=0)
+    return v
+
+
+def relaxation_time(w: float, mu: float, rho: float) -> float:
+    """Slowest viscous relaxation time w^2 / (pi^2 nu) of channel flow, nu = mu / rho."""
+    return w * w * rho / (math.pi ** 2 * mu)
+
+
+class PDMethod(Method):
+    """Particle dynamics (section 3.1): spline fluid (14), multisphere disks (15), stripe thermostat (16)."""
+
+    name = "pd"
+    description = "particle dynamics: spline-potential fluid, multisphere proppant, stripe Berendsen thermostat"
+
+    def validate(self, scene) -> None:
+        p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor)
+        limit = P.DT_MAX_OVER_TSTAR * p.t_star
+        if p.dt > limit * (1 + 1e-12):
+            field = "dt_factor" if scene.dt_factor is not None else "dt"
+            value = scene.dt_factor if scene.dt_factor is not None else scene.dt
+            raise SceneError(field, value, f"a time step at most {P.DT_MAX_OVER_TSTAR} t* = {limit:.4g} "
+                             f"(t* = {p.t_star:.4g} at N = {p.n}); leap-frog on the PD fluid is unstable "
+                             f"above ~0.1 t*")
+        w = math.isqrt(p.n) * p.a0
+        has_disks = scene.concentration > 0 or bool(scene.proppant)
+        if has_disks and scene.radius_ratio * w < MIN_R_OVER_A * p.a:
+            raise SceneError("radius_ratio", scene.radius_ratio,
+                             f"R = radius_ratio * w >= {MIN_R_OVER_A} a = {MIN_R_OVER_A * p.a:.4g} for a multisphere "
+                             f"disk at N = {p.n} (R/a = {scene.radius_ratio * w / p.a:.3g}); use more particles "
+                             f"(R/a grows as sqrt N) or a larger radius_ratio")
+
+    def build(self, scene, rng):
+        self.validate(scene)
+        p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor, body_force=scene.body_force)
+        ch = build_channel(n_particles=p.n, concentration=scene.concentration, spacing=p.a0, member_spacing=p.a,
+                           mass=p.m, rng=rng, radius_ratio=scene.radius_ratio, density_ratio=scene.density_ratio,
+                           proppant=scene.proppant, exclusion=None)
+        st, w = ch.state, ch.w
+        has_bodies = ch.bodies is not None
+        # initial stream profile (9), n = 1, of the pure fluid (or the suspension's, fit34/einstein)
+        f_p = ch.rho_f * p.g0
+        v_max = f_p * w * w / (8 * p.mu) if p.g0 > 0 else 0.0
+        if scene.init == "suspension":
+            rel = einstein(ch.concentration) if scene.viscosity_model == "einstein" else fit34(ch.concentration)
+            v_max /= rel
+        elif scene.init == "rest":
+            v_max = 0.0
+        if v_max:
+            set_flow_profile(ch, v_max)
+        fl = np.nonzero(st.kind == FLUID)[0]
+        st.v[fl] += thermal_velocities(len(fl), p.v0, rng)
+
+        g = p.g0 * ch.rho_f / ch.rho_s                                  # (33): rho_s g = rho_f g0
+        thermo = StripeBerendsen(kT=p.kT, width=p.stripe, layer=p.a_cut, y_lo=0.0, y_hi=w, dt=p.dt)
+        tau = relaxation_time(w, p.mu, ch.rho_f)
+        min_time = {"rest": 2.0, "poiseuille": 0.25, "suspension": 0.25}[scene.init] * tau
+        if has_bodies:
+            min_time = max(min_time, tau)
+        info = dict(
+            channel_width=w,
+            channel_width_definition=("w = n a0: n fluid lattice rows of spacing a0, the walls' inner rows "
+                                      "at y = -a0/2 and w + a0/2"),
+            f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
+            default_max_time=6.0 * tau, min_time=min_time, sample_every=1, profile_every=5,
+            y_bounds=ch.y_bounds, overlap_tolerance=0.3 * p.a, relaxation_time=tau,
+            sound_speed=p.v_s,
+            parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,
+                            R_over_a=ch.radius / p.a, n_fluid=ch.n_fluid, v_max_init=v_max,
+                            mu_ref=P.MU_REF, mu_ref_err=P.MU_REF_ERR, N0=P.N0, thermostat=thermo.name,
+                            thermostat_stripe=p.stripe, thermostat_layer=p.a_cut),
+        )
+        sim = Simulation(st, ch.box, pd_forces(p, has_bodies), LeapFrog(p.dt), thermostat=thermo,
+                         bodies=ch.bodies, gravity=g, skin=p.skin, rng=rng, info=info)
+        sim.speed_limit = 5.0 * p.v_s
+        return sim

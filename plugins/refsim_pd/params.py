@@ -1,0 +1,136 @@
+"""Parameters of the particle-dynamics fluid, eqs. (30)-(31), scaled to N by (21)-(28).
+
+All numbers are in the paper's reduced units.  The reference system has
+``N0 = 4e4`` lattice sites; a scene with N sites uses
+
+    a = sqrt(N0/N) a_ref,  m = (N0/N) m_ref,  f = sqrt(N0/N) f_ref,  g = (N0/N) g_ref   (21), (22), (28)
+
+so that the box side ``w = sqrt(N) a0``, the density ``m / a0^2``, the sound speed
+``v_s = sqrt(6 f a / m)`` and the Reynolds number (27) stay fixed.  Every length
+(a0, a_cut, stripe width, skin) is a fixed multiple of ``a``, every time (dt) of
+``t* = 2 pi sqrt(m a / (6 f))`` (26), every energy (kT) of the well depth ``D = f a / 12``.
+The scaling uses the lattice actually built, ``N = round(sqrt(N_scene))^2``, so the
+box side is exactly ``200 a0_ref = 58.8`` for every N.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from refsim.theory import scale_pd
+
+#: Reference system of (30)-(31).
+N0 = 40_000
+M_REF, A_REF, F_REF = 0.09, 0.3, 0.3
+MG_OVER_F = 2.58e-5                         # (31)
+G_REF = MG_OVER_F * F_REF / M_REF           # 8.6e-5, body force per unit mass at N0
+ACUT_OVER_A = 2.1                           # (31)
+A0_OVER_A = 0.98                            # (31) lattice spacing
+DT_OVER_TSTAR = 0.01                        # (31)
+KT_OVER_D = 1.5                             # (31), D = f a / 12 the LJ well depth
+V0_OVER_VS = 0.14                           # (31) magnitude of the initial random velocities
+STRIPE_OVER_A = 5.0                         # thermostat stripe width (section 3.1)
+SKIN_OVER_A = 0.2                           # Verlet skin (a speed knob, not physics)
+
+#: Largest accepted time step, in units of t*.  Measured (tests/test_pd.py, report of issue 3):
+#: a periodic PD fluid at kT = 1.5 D without thermostat keeps |dE|/K below ~1e-4 at 0.01 t*,
+#: drifts by O(1e-2) at 0.05 t*, and its energy explodes (NaN) between 0.1 and 0.15 t*.
+#: The limit keeps a factor of ~2 to the blow-up.
+DT_MAX_OVER_TSTAR = 0.05
+
+#: Emergent shear viscosity of the PD fluid, measured at c = 0 (Poiseuille flow, eq. (12) with the
+#: nominal width w = n a0) at N = 2500 and referred to N0 by (25): mu(N) = MU_REF sqrt(N0/N).
+MU_REF = 0.2715
+MU_REF_ERR = 0.003
+MU_REF_MEASURED_AT = 2500
+
+
+def lattice_n(n_particles: int) -> int:
+    """Number of lattice sites actually built for a scene of ``n_particles``: round(sqrt N)^2."""
+    return int(round(math.sqrt(n_particles))) ** 2
+
+
+def mu_pd(n_particles: int) -> float:
+    """Estimated PD fluid viscosity at N lattice sites, (25) applied to :data:`MU_REF`."""
+    return MU_REF * math.sqrt(N0 / lattice_n(n_particles))
+
+
+@dataclass(frozen=True)
+class PDParameters:
+    """The PD parameters of one resolution (every number ``result.json`` documents).
+
+    Attributes
+    ----------
+    n : int
+        Lattice sites N the scaling uses.
+    a, m, f : float
+        Equilibrium distance, particle mass and force constant of (14), scaled by (21)-(22).
+    a0, a_cut, b : float
+        Lattice spacing 0.98 a, cut-off 2.1 a and the spline's inner radius (13/7)^(1/6) a.
+    t_star, dt : float
+        Oscillation period (26) and the time step.
+    v_s, D, kT, v0 : float
+        Sound speed sqrt(6 f a / m), well depth f a / 12, thermostat temperature 1.5 D and
+        initial random speed 0.14 v_s.
+    g0 : float
+        Fluid body force per unit mass, (28); the particles get ``g0 rho_f / rho_s`` (section 4).
+    mu : float
+        Estimated fluid viscosity at this N (:func:`mu_pd`).
+    stripe, skin : float
+        Thermostat stripe width 5 a and Verlet skin.
+    """
+
+    n: int
+    a: float
+    m: float
+    f: float
+    a0: float
+    a_cut: float
+    b: float
+    t_star: float
+    dt: float
+    v_s: float
+    D: float
+    kT: float
+    v0: float
+    g0: float
+    mu: float
+    stripe: float
+    skin: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def t_star_of(n_particles: int) -> float:
+    """t* of (26) at N lattice sites."""
+    s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, lattice_n(n_particles))
+    return 2 * math.pi * math.sqrt(s["m"] * s["a"] / (6 * s["f"]))
+
+
+def pd_parameters(n_particles: int, *, dt: float | None = None, dt_factor: float | None = None,
+                  body_force: float | None = None) -> PDParameters:
+    """PD parameters (30)-(31) scaled to ``n_particles`` by (21)-(28).
+
+    Parameters
+    ----------
+    n_particles : int
+        Scene N; the scaling uses the built lattice ``round(sqrt N)^2``.
+    dt, dt_factor : float, optional
+        Time step, or time step over t* (default 0.01).
+    body_force : float, optional
+        Fluid body force g0 per unit mass (default mg/f = 2.58e-5 at N0, scaled by (28)).
+    """
+    n = lattice_n(n_particles)
+    s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, n)
+    a, m, f = s["a"], s["m"], s["f"]
+    t_star = 2 * math.pi * math.sqrt(m * a / (6 * f))
+    if dt is None:
+        dt = (DT_OVER_TSTAR if dt_factor is None else dt_factor) * t_star
+    D = f * a / 12
+    v_s = math.sqrt(6 * f * a / m)
+    return PDParameters(n=n, a=a, m=m, f=f, a0=A0_OVER_A * a, a_cut=ACUT_OVER_A * a,
+                        b=(13 / 7) ** (1 / 6) * a, t_star=t_star, dt=float(dt), v_s=v_s, D=D,
+                        kT=KT_OVER_D * D, v0=V0_OVER_VS * v_s,
+                        g0=s["g"] if body_force is None else float(body_force),
+                        mu=mu_pd(n), stripe=STRIPE_OVER_A * a, skin=SKIN_OVER_A * a)

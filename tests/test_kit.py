@@ -1,0 +1,49 @@
+"""The verification kit run over everything in the plugin registry (new plugins are tested for free)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+
+from refsim import plugins, testing
+from refsim.forces import SplineForce, spline_forces_plain
+
+FORCE_MODELS = sorted(plugins.force_models().items())
+INTEGRATORS = sorted(plugins.integrators().items())
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("name,entry", FORCE_MODELS, ids=[n for n, _ in FORCE_MODELS])
+def test_registered_force_models_pass_the_kit(name, entry):
+    cls, _plugin = entry
+    testing.check_force_model(cls.example())
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("name,entry", INTEGRATORS, ids=[n for n, _ in INTEGRATORS])
+def test_registered_integrators_are_time_reversible(name, entry):
+    testing.check_time_reversibility(entry[0])
+
+
+@pytest.mark.property
+@settings(max_examples=25)
+@given(testing.configurations(SplineForce(a=1.0, f=1.0, cutoff=2.1, kinds=((0, 0), (0, 1), (1, 1)))))
+def test_spline_fast_equals_plain(cfg):
+    """Vectorized (14) equals the readable double loop to 1e-12 relative."""
+    state, box = cfg
+    m = SplineForce(a=1.0, f=1.0, cutoff=2.1, kinds=((0, 0), (0, 1), (1, 1)))
+    fast = testing.total_force(m, state, box)
+    plain = spline_forces_plain(state.x, 1.0, 1.0, 2.1, box)
+    assert np.allclose(fast, plain, rtol=0, atol=1e-12 * max(np.abs(plain).max(), m.f))
+
+
+def test_kit_catches_a_broken_force():
+    """The kit must fail on a force that breaks Newton's third law."""
+    class Broken(SplineForce):
+        name = "broken"
+
+        def add_forces(self, state, pairs, sel):
+            super().add_forces(state, pairs, sel)
+            state.f[0] += 1e-3
+            return 0.0
+
+    with pytest.raises(AssertionError):
+        testing.check_total_force_zero(Broken.example())
