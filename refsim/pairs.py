@@ -185,6 +185,9 @@ class NeighbourList:
         return float(np.max(np.einsum("ij,ij->i", d, d), initial=0.0)) > (0.5 * self.skin) ** 2
 
     def build(self, state, box: Box) -> Pairs:
+        if not np.isfinite(state.x).all():
+            bad = np.nonzero(~np.isfinite(state.x).all(axis=1))[0]
+            raise FloatingPointError(f"non-finite positions of particles {bad[:10].tolist()}")
         p = FINDERS[self.finder](state.x, box, self.cutoff + self.skin)
         i, j = p[:, 0], p[:, 1]
         keep = ~(state.fixed[i] & state.fixed[j])

@@ -174,12 +174,21 @@ def finish(run: Run, *, progress=None, out=None, checkpoint_every=None, checkpoi
     return res
 
 
-def resume(out, *, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
-    """Continue a stopped run from ``out/checkpoint.pkl``."""
+def load_checkpoint(out) -> Run:
+    """The :class:`Run` saved in ``out/checkpoint.pkl``."""
     ck = Path(out) / CHECKPOINT
     if not ck.exists():
         from .scene import SceneError
         raise SceneError("resume", str(out), f"a folder holding {CHECKPOINT} of a stopped run")
-    run = load_pickle(ck)
+    return load_pickle(ck)
+
+
+def resume_run(run: Run, *, out=None, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
     return finish(run, progress=progress, out=out, checkpoint_every=checkpoint_every,
                   checkpoint_seconds=checkpoint_seconds)
+
+
+def resume(out, *, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
+    """Continue a stopped run from ``out/checkpoint.pkl``; the result equals an uninterrupted run's."""
+    return resume_run(load_checkpoint(out), out=out, progress=progress, checkpoint_every=checkpoint_every,
+                      checkpoint_seconds=checkpoint_seconds)

@@ -140,7 +140,13 @@ class Simulation:
         self.needs_forces = False
 
     def step(self) -> None:
-        self.integrator.step(self)
+        try:
+            self.integrator.step(self)
+        except FloatingPointError as exc:
+            step = self.step_count + 1
+            if self._last_good is not None:
+                self.restore(self._last_good)
+            raise DivergenceError(step, f"NaN or inf ({exc})", hint="time step too large") from None
         if self.thermostat is not None:
             self.thermostat.apply(self)
             if self.bodies is not None:

@@ -122,3 +122,22 @@ class PDMethod(Method):
                          bodies=ch.bodies, gravity=g, skin=p.skin, rng=rng, info=info)
         sim.speed_limit = 5.0 * p.v_s
         return sim
+
+
+def build_periodic(n_particles: int, rng: np.random.Generator, *, proppant=None, radius_ratio: float = 0.05,
+                   dt_factor: float = P.DT_OVER_TSTAR, v0: float | None = None) -> Simulation:
+    """A fully periodic PD box (no walls, no body force, no thermostat) for conservation tests.
+
+    The fluid lattice and disks are those of a channel scene of ``n_particles`` (disk centres
+    ``proppant`` given explicitly, or none); fluid particles get random velocities of magnitude
+    ``v0`` (default 0.14 v_s) with the net momentum removed.
+    """
+    p = P.pd_parameters(n_particles, dt_factor=dt_factor)
+    ch = build_channel(n_particles=p.n, concentration=0.0, spacing=p.a0, member_spacing=p.a, mass=p.m, rng=rng,
+                       radius_ratio=radius_ratio, proppant=[] if proppant is None else proppant, periodic_y=True)
+    fl = np.nonzero(ch.state.kind == FLUID)[0]
+    ch.state.v[fl] = thermal_velocities(len(fl), p.v0 if v0 is None else v0, rng)
+    sim = Simulation(ch.state, ch.box, pd_forces(p, ch.bodies is not None, walls=False), LeapFrog(p.dt),
+                     bodies=ch.bodies, skin=p.skin, rng=rng, info={"parameters": p.as_dict(), "channel_width": ch.w})
+    sim.speed_limit = 5.0 * p.v_s
+    return sim

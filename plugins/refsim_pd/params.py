@@ -30,7 +30,7 @@ DT_OVER_TSTAR = 0.01                        # (31)
 KT_OVER_D = 1.5                             # (31), D = f a / 12 the LJ well depth
 V0_OVER_VS = 0.14                           # (31) magnitude of the initial random velocities
 STRIPE_OVER_A = 5.0                         # thermostat stripe width (section 3.1)
-SKIN_OVER_A = 0.2                           # Verlet skin (a speed knob, not physics)
+SKIN_OVER_A = 0.4                           # Verlet skin: fastest of 0.2-0.7 a at N = 2500
 
 #: Largest accepted time step, in units of t*.  Measured (tests/test_pd.py, report of issue 3):
 #: a periodic PD fluid at kT = 1.5 D without thermostat keeps |dE|/K below ~1e-4 at 0.01 t*,

@@ -1,0 +1,132 @@
+"""The shared run loop: stopping rules, checkpoint/resume to the bit, divergence watch."""
+import numpy as np
+import pytest
+
+import refsim
+from refsim import runner
+from refsim.channel import build_channel, set_flow_profile
+from refsim.forces import SplineForce
+from refsim.interfaces import Method
+from refsim.simulation import DivergenceError, LeapFrog, Simulation
+from refsim.state import FLUID, PROPPANT, WALL
+
+
+class Toy(Method):
+    """A small spline-force channel assembled from core pieces only (no plugin physics)."""
+    name = "toy"
+
+    def build(self, scene, rng):
+        n = scene.n_particles
+        a = 0.3 * np.sqrt(4e4 / n)
+        m, f = 0.09 * 4e4 / n, 0.3 * np.sqrt(4e4 / n)
+        ch = build_channel(n_particles=n, concentration=scene.concentration, spacing=0.98 * a, member_spacing=a,
+                           mass=m, rng=rng, proppant=scene.proppant)
+        set_flow_profile(ch, 0.05)
+        ch.state.v[ch.state.kind == FLUID] += rng.normal(scale=0.05, size=(ch.n_fluid, 2))
+        forces = [SplineForce(a, f, 2.1 * a)]
+        if ch.bodies is not None:
+            forces.append(SplineForce(a, f, a, kinds=((PROPPANT, PROPPANT),)))
+        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
+        sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
+                         gravity=1e-3, skin=0.3 * a, rng=rng,
+                         info=dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s,
+                                   concentration=ch.concentration, n_proppant=ch.n_proppant,
+                                   default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
+                                   overlap_tolerance=0.5 * a))
+        sim.speed_limit = 10.0
+        return sim
+
+
+def scene(**kw):
+    base = dict(method="toy", concentration=0.1, n_particles=400, seed=3, steps=600)
+    base.update(kw)
+    return refsim.validate(refsim.Scene(**base))
+
+
+def test_resume_is_bit_identical(tmp_path, monkeypatch):
+    ref = Toy().run(scene())
+    run = runner.start_run(Toy(), scene())
+    calls = {"n": 0}
+    orig = Simulation.run
+
+    def crashing(self, n, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt("simulated crash")
+        return orig(self, n, *a, **k)
+
+    monkeypatch.setattr(Simulation, "run", crashing)
+    with pytest.raises(KeyboardInterrupt):
+        run.advance(checkpoint_dir=tmp_path, checkpoint_every=200)
+    monkeypatch.setattr(Simulation, "run", orig)
+    assert (tmp_path / runner.CHECKPOINT).exists()
+    back = runner.load_checkpoint(tmp_path)
+    assert back.sim.step_count == 400
+    res = runner.resume_run(back, out=tmp_path)
+    assert res.steps == ref.steps == 600
+    assert res.v_av == ref.v_av and res.v_av_stderr == ref.v_av_stderr
+    np.testing.assert_array_equal(res.series["com_velocity"], ref.series["com_velocity"])
+    assert res.profile == ref.profile
+    assert not (tmp_path / runner.CHECKPOINT).exists()
+    assert (tmp_path / "result.json").exists()
+
+
+def test_fixed_time_and_steady_stop():
+    r = Toy().run(scene(steps=None, time=3.0))
+    assert r.steps == int(np.ceil(3.0 / r.dt - 1e-9))
+    r = Toy().run(scene(steps=None, until_steady=True, rtol=0.5, max_time=20.0))
+    assert r.time <= 20.0 + r.dt and r.stopped_because
+
+
+def _sim(**kw):
+    sim = Toy().build(scene(**kw), np.random.default_rng(0))
+    sim.watch_every = 5
+    return sim
+
+
+@pytest.mark.parametrize("provoke,word", [
+    (lambda s: s.state.v.__setitem__((0, 0), np.nan), "NaN"),
+    (lambda s: s.state.v.__setitem__((0, 0), 1e3), "speed"),
+    (lambda s: s.state.x.__setitem__((0, 1), -50.0), "wall"),
+])
+def test_divergence_caught_within_a_few_steps(provoke, word):
+    sim = _sim(concentration=0.0)
+    sim.run(10)
+    good = sim.state.x.copy()
+    provoke(sim)
+    with pytest.raises(DivergenceError, match=word) as e:
+        sim.run(10)
+    assert e.value.step <= 20 and 0 in e.value.particles or word == "NaN"
+    assert sim.step_count == 10
+    np.testing.assert_array_equal(sim.state.x, good)
+
+
+def test_proppant_overlap_caught():
+    sim = _sim(concentration=0.0, proppant=[(10.0, 20.0), (30.0, 20.0)])
+    sim.run(5)
+    sim.bodies.pos[1] = sim.bodies.pos[0] + [0.5, 0.0]
+    sim.bodies.place(sim.state, sim.box)
+    with pytest.raises(DivergenceError, match="overlap"):
+        sim.run(5)
+
+
+def test_diverging_run_from_cli_is_one_line(tmp_path, capsys, monkeypatch):
+    from refsim import cli, plugins
+    import types
+    mod = types.SimpleNamespace(refsim_register_methods=refsim.hookimpl(lambda: [Toy]))
+    plugins.register(mod, name="toy-plugin")
+    try:
+        orig = Toy.build
+
+        def bad_build(self, sc, rng):
+            sim = orig(self, sc, rng)
+            sim.integrator.dt *= 200.0     # far beyond the leap-frog limit
+            return sim
+        monkeypatch.setattr(Toy, "build", bad_build)
+        rc = cli.main(["run", "--method", "toy", "--particles", "400", "--steps", "500", "--quiet",
+                       "--out", str(tmp_path / "o")])
+        err = capsys.readouterr().err
+        assert rc == 3 and "diverged at step" in err and "likely cause" in err
+        assert not (tmp_path / "o" / "result.json").exists()
+    finally:
+        plugins.unregister(mod)
