@@ -40,7 +40,8 @@ def _tree_coords(x: np.ndarray, box: Box, cutoff: float):
         ymin = min(float(x[:, 1].min()), y0) if len(x) else y0
         ymax = max(float(x[:, 1].max()), box.y_hi) if len(x) else box.y_hi
         pts = np.column_stack([x[:, 0] % box.lx, x[:, 1] - ymin])
-        size = [box.lx, (ymax - ymin) + 2.0 * cutoff + 1.0]  # never wraps in y
+        span = ymax - ymin
+        size = [box.lx, max(2.0 * span, span + 2.0 * cutoff + 1.0)]  # never wraps in y
     # cKDTree requires 0 <= coordinate < boxsize; '%' can return exactly lx for -0.0-ish input
     pts[:, 0] = np.where(pts[:, 0] >= box.lx, 0.0, pts[:, 0])
     if box.periodic_y:
