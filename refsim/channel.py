@@ -153,13 +153,6 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
     parts = [fluid]
     kinds = [np.full(n_f, FLUID)]
     masses = [np.full(n_f, mass)]
-    if not periodic_y:
-        rows = np.concatenate([-0.5 - np.arange(2), n + 0.5 + np.arange(2)]) * spacing
-        wx, wy = np.meshgrid(g, rows)
-        walls = np.column_stack([wx.ravel(), wy.ravel()])
-        parts.append(walls)
-        kinds.append(np.full(len(walls), WALL))
-        masses.append(np.full(len(walls), mass))
     bodies = None
     m_p = density_ratio * rho_f * np.pi * R ** 2
     body = [np.full(sum(len(p) for p in parts), -1)]
@@ -177,6 +170,14 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
         kinds.append(np.full(n_p * k, PROPPANT))
         masses.append(np.full(n_p * k, m_p / k))
         body.append(owner)
+    if not periodic_y:  # walls last, so fluid and members form one contiguous mobile block
+        rows = np.concatenate([-0.5 - np.arange(2), n + 0.5 + np.arange(2)]) * spacing
+        wx, wy = np.meshgrid(g, rows)
+        walls = np.column_stack([wx.ravel(), wy.ravel()])
+        parts.append(walls)
+        kinds.append(np.full(len(walls), WALL))
+        masses.append(np.full(len(walls), mass))
+        body.append(np.full(len(walls), -1))
     x = np.concatenate(parts)
     state = ParticleState(x=x, v=np.zeros_like(x), m=np.concatenate(masses), kind=np.concatenate(kinds),
                           body=np.concatenate(body))

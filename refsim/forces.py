@@ -18,9 +18,15 @@ def accumulate(f: np.ndarray, i: np.ndarray, j: np.ndarray, fij: np.ndarray) -> 
     Uses ``np.bincount`` with weights (much faster than ``np.add.at``); exact Newton's
     third law by construction.
     """
-    n = len(f)
     for d in range(f.shape[1]):
-        f[:, d] += np.bincount(i, fij[:, d], n) - np.bincount(j, fij[:, d], n)
+        accumulate_component(f[:, d], i, j, fij[:, d])
+
+
+def accumulate_component(fd: np.ndarray, i: np.ndarray, j: np.ndarray, w: np.ndarray) -> None:
+    """One component of :func:`accumulate`: ``fd[i] += w``, ``fd[j] -= w``."""
+    n = len(fd)
+    fd += np.bincount(i, w, n)
+    fd -= np.bincount(j, w, n)
 
 
 class SplineForce(ForceModel):
@@ -71,13 +77,14 @@ class SplineForce(ForceModel):
     def magnitude(self, r: np.ndarray) -> np.ndarray:
         """Signed force magnitude along ``e_ij`` (positive = repulsive), branch free."""
         q = self.a / r
-        q7 = q ** 7
+        q2 = q * q
+        q6 = q2 * q2 * q2
         if self.cutoff > self.b:
             s = (r * r - self.b ** 2) / (self.cutoff ** 2 - self.b ** 2)
             k = (1.0 - np.clip(s, 0.0, 1.0) ** 2) ** 2
         else:
             k = (r < self.cutoff).astype(float)
-        return self.f * k * (q7 * q7 / q - q7)
+        return self.f * k * q * q6 * (q6 - 1.0)      # f k [(a/r)^13 - (a/r)^7]
 
     def potential(self, r: np.ndarray) -> np.ndarray:
         """Pair potential: integral of the force from ``r`` to the cut-off (numerical, for
@@ -99,7 +106,9 @@ class SplineForce(ForceModel):
     def add_forces(self, state, pairs, sel) -> float:
         r = pairs.r[sel]
         fm = self.magnitude(r) / r
-        accumulate(state.f, pairs.i[sel], pairs.j[sel], pairs.dr[sel] * fm[:, None])
+        i, j = pairs.i[sel], pairs.j[sel]
+        accumulate_component(state.f[:, 0], i, j, pairs.dx[sel] * fm)
+        accumulate_component(state.f[:, 1], i, j, pairs.dy[sel] * fm)
         return float(self.potential(r).sum()) if self.compute_energy else 0.0
 
 

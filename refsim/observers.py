@@ -45,7 +45,9 @@ class VelocityProfile:
     def _bin(self, sim):
         st = sim.state
         sel = sim.mobile_idx
-        k = np.floor(st.x[sel, 1] / self.w * self.n_layers).astype(np.intp)
+        with np.errstate(invalid="ignore"):
+            k = np.nan_to_num(np.floor(st.x[sel, 1] / self.w * self.n_layers), nan=-1.0,
+                              posinf=-1.0, neginf=-1.0).astype(np.intp)
         ok = (k >= 0) & (k < self.n_layers)
         s = np.bincount(k[ok], st.v[sel, 0][ok], self.n_layers)
         c = np.bincount(k[ok], minlength=self.n_layers).astype(float)

@@ -109,45 +109,82 @@ def pairs_cells(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
 FINDERS = {"kdtree": pairs_kdtree, "cells": pairs_cells, "brute": pairs_brute}
 
 
+#: order of the (unordered) kind categories in a built pair list; pairs are grouped by
+#: category so that a force model acting on adjacent categories sees one contiguous slice
+CATEGORY_ORDER = ((0, 0), (0, 1), (0, 2), (1, 2), (2, 2), (1, 1))
+
+
+def _category(ki, kj):
+    lo, hi = np.minimum(ki, kj), np.maximum(ki, kj)
+    code = lo.astype(np.int64) * 8 + hi
+    rank = np.full(64, len(CATEGORY_ORDER), np.int64)
+    for r, (a, b) in enumerate(CATEGORY_ORDER):
+        rank[a * 8 + b] = r
+    return rank[code]
+
+
 class Pairs:
     """The current pair list and its per-step geometry.
 
     Attributes
     ----------
     i, j : ndarray of intp
-        Pair indices, ``i < j``.
+        Pair indices, ``i < j``, grouped by kind category (:data:`CATEGORY_ORDER`).
+    dx, dy : ndarray, shape (M,)
+        Minimum-image separations ``x[i] - x[j]`` by component (updated by :meth:`update`).
     dr : ndarray, shape (M, 2)
-        Minimum-image separations ``x[i] - x[j]`` (updated by :meth:`update`).
-    r : ndarray, shape (M,)
-        Pair distances.
+        The same as an (M, 2) view.
+    r2, r : ndarray, shape (M,)
+        Squared and plain pair distances.
     """
 
     def __init__(self, i: np.ndarray, j: np.ndarray):
         self.i = np.ascontiguousarray(i, dtype=np.intp)
         self.j = np.ascontiguousarray(j, dtype=np.intp)
-        self.dr = np.zeros((len(self.i), 2))
-        self.r = np.zeros(len(self.i))
+        m = len(self.i)
+        self._d = np.zeros((2, m))
+        self.dx, self.dy = self._d[0], self._d[1]
+        self.dr = self._d.T
+        self.r2 = np.zeros(m)
+        self.r = np.zeros(m)
+        self._buf = np.empty(m)
         self._select: dict = {}
 
     def __len__(self):
         return len(self.i)
 
     def update(self, x: np.ndarray, box: Box) -> None:
-        np.subtract(x[self.i], x[self.j], out=self.dr)
-        box.displacement(self.dr)
-        np.sqrt(np.einsum("ij,ij->i", self.dr, self.dr), out=self.r)
+        """Recompute separations and distances for the current positions (1-D gathers: fast)."""
+        buf = self._buf
+        for d, col in ((self.dx, x[:, 0]), (self.dy, x[:, 1])):
+            np.subtract(col.take(self.i), col.take(self.j), out=d)
+        for d, period, on in ((self.dx, box.lx, True), (self.dy, box.ly, box.periodic_y)):
+            if on:
+                np.multiply(d, 1.0 / period, out=buf)
+                np.rint(buf, out=buf)
+                buf *= period
+                d -= buf
+        np.multiply(self.dx, self.dx, out=self.r2)
+        np.multiply(self.dy, self.dy, out=buf)
+        self.r2 += buf
+        np.sqrt(self.r2, out=self.r)
 
     def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
-        """Indices of the pairs whose (unordered) kind pair is in ``kinds``, cached per build."""
+        """Pairs whose (unordered) kind pair is in ``kinds``, cached per build: a ``slice`` when
+        they are contiguous (the usual case, see :data:`CATEGORY_ORDER`), else an index array."""
         sel = self._select.get(key)
         if sel is None:
             ki, kj = kind[self.i], kind[self.j]
             m = np.zeros(len(self.i), bool)
             for a, b in kinds:
                 m |= ((ki == a) & (kj == b)) | ((ki == b) & (kj == a))
-            sel = np.nonzero(m)[0]
-            if len(sel) == len(self.i):
-                sel = slice(None)
+            idx = np.nonzero(m)[0]
+            if len(idx) == 0:
+                sel = slice(0, 0)
+            elif idx[-1] - idx[0] + 1 == len(idx):
+                sel = slice(int(idx[0]), int(idx[-1]) + 1)
+            else:
+                sel = idx
             self._select[key] = sel
         return sel
 
@@ -194,7 +231,9 @@ class NeighbourList:
         keep = ~(state.fixed[i] & state.fixed[j])
         bi, bj = state.body[i], state.body[j]
         keep &= ~((bi >= 0) & (bi == bj))
-        self.pairs = Pairs(i[keep], j[keep])
+        i, j = i[keep], j[keep]
+        order = np.argsort(_category(state.kind[i], state.kind[j]), kind="stable")
+        self.pairs = Pairs(i[order], j[order])
         self._x0 = state.x.copy()
         self.n_builds += 1
         return self.pairs

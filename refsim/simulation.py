@@ -36,7 +36,7 @@ class LeapFrog(Integrator):
     def _kick(self, sim, h):
         st = sim.state
         free = sim.free_idx
-        st.v[free] += h * st.f[free] / st.m[free, None]
+        st.v[free] += st.f[free] * (h * sim.inv_mass)[:, None]
         if sim.bodies is not None:
             sim.bodies.kick(st.f, h)
 
@@ -47,7 +47,11 @@ class LeapFrog(Integrator):
             sim.compute_forces()
         self._kick(sim, h)
         free = sim.free_idx
-        st.x[free] = _wrap_rows(st.x[free] + self.dt * st.v[free], sim.box)
+        if isinstance(free, slice):
+            st.x[free] += self.dt * st.v[free]
+            _wrap_rows(st.x[free], sim.box)
+        else:
+            st.x[free] = _wrap_rows(st.x[free] + self.dt * st.v[free], sim.box)
         if sim.bodies is not None:
             sim.bodies.drift(self.dt, sim.box)
             sim.bodies.place(st, sim.box)
@@ -55,6 +59,13 @@ class LeapFrog(Integrator):
         self._kick(sim, h)
         if sim.bodies is not None:
             sim.bodies.place(st, sim.box)
+
+
+def _as_slice(idx: np.ndarray):
+    """A contiguous index array as a slice (views instead of gathers in the hot path)."""
+    if len(idx) and idx[-1] - idx[0] + 1 == len(idx):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx if len(idx) else slice(0, 0)
 
 
 def _wrap_rows(x, box: Box):
@@ -110,8 +121,9 @@ class Simulation:
     def refresh_masks(self) -> None:
         """Recompute cached index sets after the particle set changed."""
         st = self.state
-        self.free_idx = np.nonzero(st.free)[0]
-        self.mobile_idx = np.nonzero(st.mobile)[0]
+        self.free_idx = _as_slice(np.nonzero(st.free)[0])
+        self.mobile_idx = _as_slice(np.nonzero(st.mobile)[0])
+        self.inv_mass = np.where(st.m > 0, 1.0 / np.where(st.m > 0, st.m, 1.0), 0.0)[self.free_idx]
         self.needs_forces = True
         self.nlist.pairs = None
 

@@ -1,0 +1,111 @@
+"""The paper's figures 2-7 as PNG files (matplotlib object API on the Agg canvas: no screen, no pyplot state).
+
+Each function takes plain numbers (what the CSV beside the figure holds), draws one figure and
+writes it atomically.  Captions say what the error bars are.
+"""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from .storage import atomic_write_bytes
+
+COLORS = {"pd": "tab:blue", "sph": "tab:red", "analytic": "tab:green"}
+
+
+def _figure(ncols, nrows=1, size=(4.6, 3.8)):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False).ravel()
+
+
+def save(fig, path, caption=None) -> None:
+    """Write ``fig`` as PNG to ``path`` atomically, with ``caption`` as its title line."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    if caption:
+        fig.suptitle(caption, fontsize=9)
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def com_velocity(panels, path, caption=None) -> None:
+    """Figure 4: centre-of-mass velocity against time.
+
+    ``panels``: list of ``(title, [(label, t, v), ...])``, one panel per method.
+    """
+    fig, axes = _figure(len(panels))
+    for ax, (title, lines) in zip(axes, panels):
+        for label, t, v in lines:
+            ax.plot(t, v, lw=0.8, label=label)
+        if not lines:
+            ax.text(0.5, 0.5, "no time series\n(closed-form method)", ha="center", transform=ax.transAxes)
+        ax.set(title=title, xlabel="time t", ylabel="centre-of-mass velocity $v_x$")
+        ax.legend(fontsize=8) if lines else None
+    save(fig, path, caption)
+
+
+def profiles(panels, path, caption=None) -> None:
+    """Figure 5: time-averaged velocity profiles with dashed parabolas of the same maximum.
+
+    ``panels``: list of ``(title, [(label, y, v, v_err, y_parabola, v_parabola), ...])``.
+    """
+    fig, axes = _figure(len(panels))
+    for ax, (title, lines) in zip(axes, panels):
+        for k, (label, y, v, err, yp, vp) in enumerate(lines):
+            color = f"C{k}"
+            ax.errorbar(y, v, yerr=err, fmt="o", ms=3, color=color, capsize=2, label=label)
+            ax.plot(yp, vp, "--", color=color, lw=1)
+        ax.set(title=title, xlabel="position across the channel y / w", ylabel="velocity $v_x$")
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=8)
+    save(fig, path, caption)
+
+
+def relative_viscosity(panels, path, caption=None, einstein=True, fit34=True) -> None:
+    """Figures 6 and 7: mu_s(c)/mu_s(0) against c, with the 2D Einstein line (1) and the fit (34).
+
+    ``panels``: list of ``(title, [(label, c, mu_rel, err, marker, color), ...])``; ``err`` may be None.
+    """
+    from .theory import einstein as _einstein, fit34 as _fit34
+    fig, axes = _figure(len(panels))
+    for ax, (title, series) in zip(axes, panels):
+        cmax = max([0.3] + [float(np.nanmax(s[1])) for s in series if len(s[1])])
+        c = np.linspace(0, cmax, 100)
+        if einstein:
+            ax.plot(c, _einstein(c, dim=2), "k-", lw=1, label="Einstein 2D (1): 1 + 2c")
+        if fit34:
+            ax.plot(c, _fit34(c), "k--", lw=1, label="fit (34): 1 + 2c + 28.5 c$^3$")
+        for label, cc, mu, err, marker, color in series:
+            ax.errorbar(cc, mu, yerr=err, fmt=marker, ms=5, capsize=3, color=color, mfc="none", label=label)
+        ax.set(title=title, xlabel="proppant concentration c", ylabel=r"$\mu_s(c)/\mu_s(0)$")
+        ax.legend(fontsize=7)
+    save(fig, path, caption)
+
+
+def snapshots(panels, path, caption=None) -> None:
+    """Figures 2 and 3: particle positions, fluid vs proppant members (and walls).
+
+    ``panels``: list of ``(title, x, kind, w)`` with ``x`` of shape (N, 2) and ``kind`` the
+    :mod:`refsim.state` kinds.
+    """
+    from .state import FLUID, PROPPANT, WALL
+    ncols = min(len(panels), 2)
+    nrows = -(-len(panels) // ncols)
+    fig, axes = _figure(ncols, nrows, size=(4.2, 4.4))
+    for ax, (title, x, kind, w) in zip(axes, panels):
+        side = np.sqrt(max(np.count_nonzero(kind != PROPPANT), 1))
+        s = (0.8 * 72 * 3.6 / side) ** 2
+        for k, color, label in ((FLUID, "#9ecae1", "fluid"), (WALL, "0.35", "wall"),
+                                (PROPPANT, "#a50f15", "proppant")):
+            sel = kind == k
+            ax.scatter(x[sel, 0], x[sel, 1], s=s, c=color, lw=0, label=label)
+        ax.set(title=title, aspect="equal", xlim=(0, w))
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in axes[len(panels):]:
+        ax.set_axis_off()
+    axes[0].legend(fontsize=7, loc="upper right", markerscale=2)
+    save(fig, path, caption)
