@@ -42,8 +42,17 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
                          "(continue it with `refsim run --resume DIR`, or --overwrite)")
 
 
-def _progress_printer(stream=sys.stderr):
+def _progress_printer(stream=sys.stderr, every: float = 10.0):
+    """Progress of a run on stderr: one updating line on a terminal, a line every ``every`` s otherwise."""
+    import time
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    last = [-1e9]
+
     def show(run):
+        now = time.monotonic()
+        if not (tty or run.done or now - last[0] >= every):
+            return
+        last[0] = now
         sim = run.sim
         frac = sim.step_count / max(run.max_steps, 1)
         v = run.com.v[-1] if run.com.v else float("nan")
@@ -52,7 +61,10 @@ def _progress_printer(stream=sys.stderr):
                f"v_com = {v:.5g}  {rate / 1e6:.2f} M particle-steps/s")
         if run.done:
             msg += f"  [{run.stopped_because}]"
-        print(msg, file=stream, flush=True)
+        if tty:
+            print("\r" + msg.ljust(110), end="\n" if run.done else "", file=stream, flush=True)
+        else:
+            print(msg, file=stream, flush=True)
     return show
 
 

@@ -21,6 +21,20 @@ class COMVelocity:
         return np.asarray(self.t), np.asarray(self.v)
 
 
+class ProppantSpread:
+    """Mean distance of the proppant disks from the centre line, in half-widths: a structural
+    observable.  The arrangement of the disks keeps relaxing long after the momentum has
+    (DESIGN.md), so steady state is declared only when this series is stationary too."""
+
+    def __init__(self, w: float):
+        self.w = float(w)
+        self.v: list[float] = []
+
+    def __call__(self, sim) -> None:
+        y = sim.bodies.pos[:, 1]
+        self.v.append(float(np.mean(np.abs(2.0 * y / self.w - 1.0))))
+
+
 class VelocityProfile:
     """Velocity profile across the channel in ``n_layers`` equal layers parallel to the flow.
 

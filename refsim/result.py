@@ -17,7 +17,9 @@ class Result:
     (equal to the average profile velocity in steady state, section 4), ``mu_eff`` the
     effective viscosity (12) ``f_p w^2 / (12 v_av)`` with ``f_p = rho_s g`` held fixed
     by the body-force renormalisation of section 4.  ``*_stderr`` are standard errors
-    from block averaging of the correlated series.
+    from block averaging of the correlated series.  ``v_av_layers`` is the plain mean of the
+    layer velocities (a volume average); it differs from the mass-weighted ``v_av`` when
+    rho_p != rho_f and the disks are not spread evenly across the channel.
     """
 
     method: str
@@ -44,6 +46,7 @@ class Result:
     steady_from_time: float = 0.0
     hydrodynamic_width: float = float("nan")
     v_max: float = float("nan")
+    v_av_layers: float = float("nan")
     n_proppant: int = 0
     concentration_requested: float = 0.0
     stopped_because: str = ""

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from .observers import COMVelocity, VelocityProfile
+from .observers import COMVelocity, ProppantSpread, VelocityProfile
 from .result import Result
 from .storage import atomic_pickle, load_pickle
 
@@ -40,6 +40,10 @@ class Run:
         self.com = COMVelocity()
         self.sample_every = max(1, int(info.get("sample_every", 1)))
         sim.attach(self.com, self.sample_every)
+        self.spread = None
+        if sim.bodies is not None and sim.bodies.n:
+            self.spread = ProppantSpread(info["channel_width"])
+            sim.attach(self.spread, self.sample_every)
         self.profile = VelocityProfile(info["channel_width"], scene.n_layers, block=20)
         sim.attach(self.profile, max(1, int(info.get("profile_every", 5))))
         if scene.profile_every:
@@ -59,10 +63,17 @@ class Run:
 
     # ---------------------------------------------------------------------------
     def steady_estimate(self):
+        """``(Estimate of the mean COM velocity, start index)`` over the stationary part.
+
+        The start is the later of the starts detected in the COM velocity and (with
+        proppant) in the proppant spread: both momentum and structure must have relaxed.
+        """
         t, v = self.com.arrays()
         if len(v) < 8:
             return None, 0
-        return analysis.steady_mean(v)
+        rows = v if self.spread is None else np.vstack([v, np.asarray(self.spread.v[:len(v)])])
+        start = analysis.detect_steady(rows)
+        return analysis.block_average(v[start:]), start
 
     def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None):
         """Run until the stopping rule says so; calls ``progress(run)`` now and then."""
@@ -108,7 +119,7 @@ class Run:
     def result(self) -> Result:
         sim, info, scene = self.sim, self.sim.info, self.scene
         t, v = self.com.arrays()
-        est, start = analysis.steady_mean(v) if len(v) >= 8 else (None, 0)
+        est, start = self.steady_estimate()
         if est is None:
             mean, err = (float(v.mean()) if len(v) else float("nan")), float("nan")
         else:
@@ -119,6 +130,7 @@ class Run:
         mu_err = abs(mu) * err / abs(mean) if mean else float("nan")
         y, vp, vp_err = self.profile.average(t_from)
         fit = analysis.fit_parabola(y - 0.5 * w, vp)
+        v_layers = float(np.mean(vp))
         zeros = getattr(fit, "zeros", (np.nan, np.nan))
         width = float(abs(zeros[1] - zeros[0])) if np.all(np.isfinite(zeros)) else float("nan")
         n = sim.state.n
@@ -134,11 +146,12 @@ class Run:
             wall_seconds=float(self.wall_seconds),
             particle_steps_per_second=float(n * sim.step_count / self.wall_seconds) if self.wall_seconds else 0.0,
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
-            v_max=float(getattr(fit, "v_max", np.nan)), n_proppant=int(info.get("n_proppant", 0)),
+            v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.get("n_proppant", 0)),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
             scene=scene.to_dict(), parameters=dict(info.get("parameters", {})),
             snapshots=list(self.profile.snapshots),
-            series={"time": t, "com_velocity": v},
+            series={"time": t, "com_velocity": v,
+                    **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {})},
         )
 
 
