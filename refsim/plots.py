@@ -6,6 +6,7 @@ writes it atomically.  Captions say what the error bars are.
 from __future__ import annotations
 
 import io
+import textwrap
 
 import numpy as np
 
@@ -24,7 +25,7 @@ def save(fig, path, caption=None) -> None:
     """Write ``fig`` as PNG to ``path`` atomically, with ``caption`` as its title line."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     if caption:
-        fig.suptitle(caption, fontsize=9)
+        fig.suptitle(textwrap.fill(caption, int(fig.get_figwidth() * 14)), fontsize=9)
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=130)
@@ -34,12 +35,15 @@ def save(fig, path, caption=None) -> None:
 def com_velocity(panels, path, caption=None) -> None:
     """Figure 4: centre-of-mass velocity against time.
 
-    ``panels``: list of ``(title, [(label, t, v), ...])``, one panel per method.
+    ``panels``: list of ``(title, [(label, t, v, t_steady, v_av), ...])``, one panel per method;
+    the steady-state mean ``v_av`` is drawn dotted from ``t_steady`` on.
     """
     fig, axes = _figure(len(panels))
     for ax, (title, lines) in zip(axes, panels):
-        for label, t, v in lines:
-            ax.plot(t, v, lw=0.8, label=label)
+        for k, (label, t, v, t_steady, v_av) in enumerate(lines):
+            ax.plot(t, v, lw=0.8, color=f"C{k}", label=label)
+            if len(t) and np.isfinite(v_av):
+                ax.plot([t_steady, t[-1]], [v_av, v_av], ":", color=f"C{k}", lw=1.5)
         if not lines:
             ax.text(0.5, 0.5, "no time series\n(closed-form method)", ha="center", transform=ax.transAxes)
         ax.set(title=title, xlabel="time t", ylabel="centre-of-mass velocity $v_x$")

@@ -20,6 +20,9 @@ class DivergenceError(RuntimeError):
         msg = f"run diverged at step {step}: {cause}{who}"
         super().__init__(msg + (f"; likely cause: {hint}" if hint else ""))
 
+    def __reduce__(self):  # picklable across process pools
+        return (DivergenceError, (self.step, self.cause, self.particles, self.hint))
+
 
 class LeapFrog(Integrator):
     """Leap-frog (kick-drift-kick, i.e. velocity Verlet) for free particles and rigid bodies.

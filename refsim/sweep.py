@@ -40,7 +40,7 @@ from .storage import atomic_write_bytes, atomic_write_json, load_pickle, read_js
 
 PLAN_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
 #: Scene fields a sweep passes through unchanged to every run.
-RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor")
+RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor", "viscosity_model")
 COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
            "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
            "c_placed", "channel_width", "f_p")
@@ -48,6 +48,10 @@ COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_r
 
 class SweepError(RuntimeError):
     """Some runs of a sweep failed; the others are saved and the summary holds what finished."""
+
+
+class RunFailed(RuntimeError):
+    """One run of a sweep failed (a picklable stand-in for any exception raised in a worker)."""
 
 
 # --------------------------------------------------------------------------- the plan
@@ -188,9 +192,15 @@ def run_one(kw: dict, folder: str):
     Executed in a worker (process, thread or Dask worker); returns the :class:`refsim.Result`
     so the sweep can also save it where workers do not share the sweep's file system.
     """
+    try:
+        return _run_one(kw, Path(folder))
+    except Exception as exc:  # e.g. DivergenceError, whose pickle a process pool cannot send back
+        raise RunFailed(f"{type(exc).__name__}: {exc}") from None
+
+
+def _run_one(kw, folder):
     import refsim
     from .runner import CHECKPOINT
-    folder = Path(folder)
     ck = folder / CHECKPOINT
     if ck.exists():
         try:
@@ -198,6 +208,8 @@ def run_one(kw: dict, folder: str):
         except Exception:  # unreadable checkpoint: start afresh
             same = False
         if same:
+            for tmp in folder.glob(".*.tmp"):  # left by a write that was killed
+                tmp.unlink()
             return refsim.resume(folder)
     if folder.exists():
         shutil.rmtree(folder)  # a half-written run is never reused
@@ -236,6 +248,7 @@ class _Executor:
             self.ex = self.client.get_executor(pure=False)
         else:
             n = min(workers or os.cpu_count() or 1, max(n_tasks, 1))
+            from . import runner  # noqa: F401  (imports SciPy once here; forked workers inherit it)
             self.ex = ProcessPoolExecutor(max_workers=n, initializer=_die_with_parent)
 
     def close(self, cancel=False):
@@ -276,7 +289,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
         True: one line per finished run on stderr; a callable gets ``(done, total, key, result_or_exc)``.
     **fields
         Run options shared by every run: ``steps``, ``time``, ``until_steady``, ``rtol``,
-        ``max_time``, ``init``, ``dt_factor``.
+        ``max_time``, ``init``, ``dt_factor``, ``viscosity_model``.
 
     Raises
     ------
@@ -295,52 +308,74 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
         say(f"note: {n}")
     tasks = [(run_key(kw["method"], kw["concentration"], kw["n_particles"], kw["body_force"], kw["seed"]), kw)
              for kw in plan_scenes(plan)]
-    if overwrite and (out / PLAN_FILE).exists():
-        shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
-        (out / SUMMARY_FILE).unlink(missing_ok=True)
-    todo = [(k, kw) for k, kw in tasks if load_done(out / RUNS_DIR / k, _scene_dict(kw)) is None]
+    fresh = overwrite and (out / PLAN_FILE).exists()
+    todo = [(k, kw) for k, kw in tasks if fresh or load_done(out / RUNS_DIR / k, _scene_dict(kw)) is None]
     ex = _Executor(workers, scheduler, executor, len(todo)) if todo else None
-    from . import __version__
-    atomic_write_json(out / PLAN_FILE, {"plan": plan, "runs": len(tasks), "refsim_version": __version__})
-    say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
-    failed = []
-    if todo:
-        t0 = time.monotonic()
-        futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k)): (k, kw) for k, kw in todo}
-        done = len(tasks) - len(todo)
-        try:
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    key, kw = futures[fut]
-                    done += 1
-                    try:
-                        res = fut.result()
-                        folder = out / RUNS_DIR / key
-                        if load_done(folder, _scene_dict(kw)) is None:   # worker without our file system
-                            res.save(folder)
-                        status = res
-                    except Exception as exc:  # a diverged or broken run: keep going, report at the end
-                        failed.append((key, f"{type(exc).__name__}: {exc}"))
-                        status = exc
-                    if callable(progress):
-                        progress(done, len(tasks), key, status)
-                    elif isinstance(status, Exception):
-                        say(f"[{done}/{len(tasks)}] {key}: FAILED {failed[-1][1]}")
-                    else:
-                        say(f"[{done}/{len(tasks)}] {key}: mu_eff = {status.mu_eff:.6g} +- "
-                            f"{status.mu_eff_stderr:.2g}, v_av = {status.v_av:.5g}, {status.wall_seconds:.1f} s "
-                            f"(sweep {time.monotonic() - t0:.0f} s)")
-        except BaseException:
+    try:
+        with _lock(out):
+            for tmp in [*out.glob(f".{PLAN_FILE}.*.tmp"), *out.glob(f".{SUMMARY_FILE}.*.tmp")]:
+                tmp.unlink(missing_ok=True)  # left by a sweep killed while writing
+            if fresh:
+                shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
+                (out / SUMMARY_FILE).unlink(missing_ok=True)
+            from . import __version__
+            atomic_write_json(out / PLAN_FILE, {"plan": plan, "runs": len(tasks), "refsim_version": __version__})
+            say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
+            failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []
+            rows = summarize(out)
+    except BaseException:
+        if ex is not None:
             ex.close(cancel=True)
-            raise
+        raise
+    if ex is not None:
         ex.close()
-    rows = summarize(out)
     if failed:
         raise SweepError(f"{len(failed)} of {len(tasks)} runs failed (the summary holds the others): "
                          + "; ".join(f"{k}: {m}" for k, m in failed))
     return rows
+
+
+def _run_all(ex, todo, out, total, progress, say) -> list:
+    """Submit ``todo`` to the executor, save/report each run as it finishes; return the failures."""
+    t0, done, failed = time.monotonic(), total - len(todo), []
+    futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k)): (k, kw) for k, kw in todo}
+    pending = set(futures)
+    while pending:
+        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+        for fut in finished:
+            key, kw = futures[fut]
+            done += 1
+            try:
+                res = fut.result()
+                if load_done(out / RUNS_DIR / key, _scene_dict(kw)) is None:  # a worker without our file system
+                    res.save(out / RUNS_DIR / key)
+            except Exception as exc:  # a diverged or broken run: keep going, report at the end
+                res = exc
+                failed.append((key, str(exc) if isinstance(exc, RunFailed) else f"{type(exc).__name__}: {exc}"))
+            if callable(progress):
+                progress(done, total, key, res)
+            elif isinstance(res, Exception):
+                say(f"[{done}/{total}] {key}: FAILED {failed[-1][1]}")
+            else:
+                say(f"[{done}/{total}] {key}: mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}, "
+                    f"v_av = {res.v_av:.5g}, {res.wall_seconds:.1f} s (sweep {time.monotonic() - t0:.0f} s)")
+    return failed
+
+
+def _lock(out):
+    """Hold ``DIR/.lock`` for the sweep's lifetime (released by the OS even on ``kill -9``), so two sweeps
+    never run in one folder at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    fh = open(out / ".lock", "a")
+    try:
+        import fcntl
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except ImportError:  # no fcntl (Windows): no lock
+        pass
+    except OSError:
+        fh.close()
+        raise SceneError("out", str(out), "a folder no other sweep is running in (one is running now)") from None
+    return fh
 
 
 def _printer(progress):
@@ -497,16 +532,16 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="run methods x concentrations x seeds (x N x body forces)", description=(
         "Run every missing run of a sweep into DIR/runs/<method>_c<c>_N<N>_g<g>_s<seed>/ and write "
         "DIR/summary.csv. Re-running the same command after an interruption runs only what is missing."))
-    p.add_argument("--method", required=True, help="method name(s), comma-separated, e.g. pd,sph")
-    p.add_argument("--concentrations", required=True, help="proppant area fractions, e.g. 0,0.1,0.2,0.3")
-    p.add_argument("--seeds", required=True, help="number of seeds K (seeds 0..K-1, or from --seed-start)")
-    p.add_argument("--seed-start", default="0", dest="seed_start", help="first seed (default 0)")
-    p.add_argument("--particles", default="2500", help="particle number(s) N, comma-separated (default 2500)")
-    p.add_argument("--body-forces", dest="body_forces", help="body forces g, comma-separated (default: the "
+    p.add_argument("--method", required=True, metavar="NAME[,NAME]", help="method name(s), comma-separated, e.g. pd,sph")
+    p.add_argument("--concentrations", required=True, metavar="C1,C2,...", help="proppant area fractions, e.g. 0,0.1,0.2,0.3")
+    p.add_argument("--seeds", required=True, metavar="K", help="number of seeds K (seeds 0..K-1, or from --seed-start)")
+    p.add_argument("--seed-start", default="0", dest="seed_start", metavar="S", help="first seed (default 0)")
+    p.add_argument("--particles", default="2500", metavar="N[,N2]", help="particle number(s) N, comma-separated (default 2500)")
+    p.add_argument("--body-forces", dest="body_forces", metavar="G1,G2", help="body forces g, comma-separated (default: the "
                    "method's)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", help="local worker processes (default: number of CPUs)")
-    g.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://host:8786")
+    g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler, e.g. tcp://host:8786")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--steps", type=int, help="time steps per run")
     g.add_argument("--time", type=float, help="simulated time per run")
@@ -516,7 +551,7 @@ def add_parser(sub) -> None:
     p.add_argument("--max-time", type=float, dest="max_time", help="cap on simulated time of a run")
     p.add_argument("--init", choices=["poiseuille", "rest", "suspension"], help="start profile")
     p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
-    p.add_argument("--out", required=True, help="the sweep folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="the sweep folder")
     p.add_argument("--overwrite", action="store_true", help="discard a sweep of another plan in --out")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_sweep)
@@ -547,7 +582,7 @@ def cmd_sweep(a) -> int:
               if a.body_forces else [None],
               workers=_count(a.workers, "--workers") if a.workers else None, scheduler=a.scheduler,
               out=a.out, overwrite=a.overwrite, progress=not a.quiet,
-              **{k: getattr(a, k) for k in RUN_FIELDS})
+              **{k: getattr(a, k, None) for k in RUN_FIELDS})
     try:
         rows = sweep(**kw)
     except SweepError as exc:
