@@ -47,5 +47,6 @@ def refsim_register_integrators() -> list:
 @hookspec
 def refsim_register_thermostats() -> list:
     """Return a list of :class:`refsim.interfaces.Thermostat` subclasses with a classmethod
-    ``example(sim)`` returning an instance acting on ``sim`` and a method ``target(sim)`` giving
-    the thermal kinetic energy it aims at; the kit checks that it reaches its target."""
+    ``example(sim)`` returning an instance acting on ``sim``, a method ``target(sim)`` giving
+    the thermal kinetic energy it aims at and ``measure(sim)`` giving the current one; the kit
+    checks that it reaches its target."""

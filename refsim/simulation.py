@@ -135,7 +135,7 @@ class Simulation:
         return self.integrator.dt
 
     def attach(self, observer, interval: int = 1) -> None:
-        """Call ``observer(sim)`` every ``interval`` steps (and once now, at step 0 if it wants)."""
+        """Call ``observer(sim)`` after every ``interval``-th step."""
         if interval < 1:
             raise ValueError(f"observer interval must be >= 1, got {interval}")
         self.observers.append((observer, int(interval)))
