@@ -1,4 +1,11 @@
-"""The ``pd`` method: particle dynamics with multisphere proppant (section 3.1)."""
+"""The ``pd`` method: particle dynamics with multisphere proppant (section 3.1).
+
+A scene becomes: the channel lattice (spacing a0 = 0.98 a, two fixed wall rows each side),
+multisphere disks (members a apart, figure 1) at random non-overlapping places, the spline force
+(14) between fluid, walls and members, a purely repulsive contact between solids, leap-frog for
+fluid and rigid bodies (15), the stripe thermostat (16), the body force renormalised by (33), and
+the start profile (9) plus random velocities of speed v0.  Parameters: :mod:`refsim_pd.params`.
+"""
 from __future__ import annotations
 
 import math
@@ -18,6 +25,22 @@ from .thermostat import StripeBerendsen
 
 #: Smallest proppant radius over a that still gives a two-ring multisphere disk (figure 1).
 MIN_R_OVER_A = 1.5
+#: Allowed centre-gap overlap of two disks (2R - distance), in units of a, before the divergence
+#: watch stops a run.  The outer rings are chains of members about a apart, so two disks interlock
+#: to a gap of -0.13 a at zero force, and the fluid pressure (a depletion force of a few f once no
+#: fluid fits between two disks) presses members to ~0.88 a: gaps down to -0.36 a are measured at
+#: c = 0.3.  Beyond -0.6 a a member would have to come within ~0.7 a of another (force ~ 100 f).
+OVERLAP_TOLERANCE = 0.6
+#: Lattice sites closer than EXCLUSION_OVER_R * R to a disk centre are removed.  An isolated disk in
+#: the equilibrated fluid displaces pi R_ex^2 of bulk fluid with R_ex = R - (0.08 +- 0.06) a (the
+#: adsorbed first shell at R + 0.4 a, 2.4 times the bulk density, fills the gap down to the outer
+#: members at R - a/2), so cutting at R keeps the bulk fluid of a suspension at the density of the
+#: pure fluid.  Cutting at R + a/2 (no initial overlap) instead leaves the bulk 5-8 % too dilute at
+#: R/a = 2.45, c = 0.15, and this fluid's viscosity falls ~4 % per % of density: mu_rel < 1.
+#: The overlapping sites between R and R + a/2 are relaxed by :func:`relax_overlaps`.
+EXCLUSION_OVER_R = 1.0
+#: Overlap relaxation: largest remaining force (in f; the lattice forces are ~0.15 f) and step (in a).
+RELAX_FMAX, RELAX_STEP = 1.0, 0.02
 
 
 def pd_forces(p: P.PDParameters, with_proppant: bool, walls: bool = True) -> list:
@@ -50,6 +73,30 @@ def thermal_velocities(n: int, v0: float, rng: np.random.Generator) -> np.ndarra
     return v
 
 
+def relax_overlaps(sim, fmax: float, step: float, max_iter: int = 1000) -> int:
+    """Steepest descent of the free particles (walls and bodies held) until no force exceeds ``fmax``.
+
+    Each iteration moves particle i by ``step F_i / max(|F_i|, fmax)`` (at most ``step``); the body
+    force is switched off meanwhile.  Returns the number of iterations.  Used once at the start to
+    remove the overlaps of lattice sites with disk members.
+    """
+    st, box = sim.state, sim.box
+    free = np.nonzero(st.free)[0]
+    g, sim.gravity = sim.gravity, 0.0
+    try:
+        for it in range(max_iter):
+            sim.compute_forces()
+            F = st.f[free]
+            Fm = np.hypot(F[:, 0], F[:, 1])
+            if Fm.max(initial=0.0) <= fmax:
+                break
+            st.x[free] += F * (step / np.maximum(Fm, fmax))[:, None]
+            box.wrap(st.x)
+    finally:
+        sim.gravity, sim.needs_forces = g, True
+    return it
+
+
 def relaxation_time(w: float, mu: float, rho: float) -> float:
     """Slowest viscous relaxation time w^2 / (pi^2 nu) of channel flow, nu = mu / rho."""
     return w * w * rho / (math.pi ** 2 * mu)
@@ -68,8 +115,8 @@ class PDMethod(Method):
             field = "dt_factor" if scene.dt_factor is not None else "dt"
             value = scene.dt_factor if scene.dt_factor is not None else scene.dt
             raise SceneError(field, value, f"a time step at most {P.DT_MAX_OVER_TSTAR} t* = {limit:.4g} "
-                             f"(t* = {p.t_star:.4g} at N = {p.n}); leap-frog on the PD fluid is unstable "
-                             f"above ~0.1 t*")
+                             f"(t* = {p.t_star:.4g} at N = {p.n}); leap-frog on the PD fluid blows up at "
+                             f"0.025 t* at kT = 1.5 D and at 0.0175 t* when 1.5 times hotter")
         w = math.isqrt(p.n) * p.a0
         has_disks = scene.concentration > 0 or bool(scene.proppant)
         if has_disks and scene.radius_ratio * w < MIN_R_OVER_A * p.a:
@@ -81,9 +128,10 @@ class PDMethod(Method):
     def build(self, scene, rng):
         self.validate(scene)
         p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor, body_force=scene.body_force)
+        R = scene.radius_ratio * math.isqrt(p.n) * p.a0
         ch = build_channel(n_particles=p.n, concentration=scene.concentration, spacing=p.a0, member_spacing=p.a,
                            mass=p.m, rng=rng, radius_ratio=scene.radius_ratio, density_ratio=scene.density_ratio,
-                           proppant=scene.proppant, exclusion=None)
+                           proppant=scene.proppant, exclusion=R * EXCLUSION_OVER_R)
         st, w = ch.state, ch.w
         has_bodies = ch.bodies is not None
         # initial stream profile (9), n = 1, of the pure fluid (or the suspension's, fit34/einstein)
@@ -102,7 +150,7 @@ class PDMethod(Method):
         g = p.g0 * ch.rho_f / ch.rho_s                                  # (33): rho_s g = rho_f g0
         thermo = StripeBerendsen(kT=p.kT, width=p.stripe, layer=p.a_cut, y_lo=0.0, y_hi=w, dt=p.dt)
         tau = relaxation_time(w, p.mu, ch.rho_f)
-        min_time = {"rest": 2.0, "poiseuille": 0.25, "suspension": 0.25}[scene.init] * tau
+        min_time = {"rest": 2.0, "poiseuille": 0.5, "suspension": 0.5}[scene.init] * tau
         if has_bodies:
             min_time = max(min_time, tau)
         info = dict(
@@ -111,7 +159,7 @@ class PDMethod(Method):
                                       "at y = -a0/2 and w + a0/2"),
             f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
             default_max_time=6.0 * tau, min_time=min_time, sample_every=1, profile_every=5,
-            y_bounds=ch.y_bounds, overlap_tolerance=0.3 * p.a, relaxation_time=tau,
+            y_bounds=ch.y_bounds, overlap_tolerance=OVERLAP_TOLERANCE * p.a, relaxation_time=tau,
             sound_speed=p.v_s,
             parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,
                             R_over_a=ch.radius / p.a, n_fluid=ch.n_fluid, v_max_init=v_max,
@@ -121,6 +169,8 @@ class PDMethod(Method):
         sim = Simulation(st, ch.box, pd_forces(p, has_bodies), LeapFrog(p.dt), thermostat=thermo,
                          bodies=ch.bodies, gravity=g, skin=p.skin, rng=rng, info=info)
         sim.speed_limit = 5.0 * p.v_s
+        if has_bodies:
+            sim.info["relax_iterations"] = relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
         return sim
 
 
@@ -133,11 +183,15 @@ def build_periodic(n_particles: int, rng: np.random.Generator, *, proppant=None,
     ``v0`` (default 0.14 v_s) with the net momentum removed.
     """
     p = P.pd_parameters(n_particles, dt_factor=dt_factor)
+    R = radius_ratio * math.isqrt(p.n) * p.a0
     ch = build_channel(n_particles=p.n, concentration=0.0, spacing=p.a0, member_spacing=p.a, mass=p.m, rng=rng,
-                       radius_ratio=radius_ratio, proppant=[] if proppant is None else proppant, periodic_y=True)
+                       radius_ratio=radius_ratio, proppant=[] if proppant is None else proppant,
+                       exclusion=R * EXCLUSION_OVER_R, periodic_y=True)
     fl = np.nonzero(ch.state.kind == FLUID)[0]
     ch.state.v[fl] = thermal_velocities(len(fl), p.v0 if v0 is None else v0, rng)
     sim = Simulation(ch.state, ch.box, pd_forces(p, ch.bodies is not None, walls=False), LeapFrog(p.dt),
                      bodies=ch.bodies, skin=p.skin, rng=rng, info={"parameters": p.as_dict(), "channel_width": ch.w})
     sim.speed_limit = 5.0 * p.v_s
+    if ch.bodies is not None:
+        relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
     return sim

@@ -30,19 +30,34 @@ DT_OVER_TSTAR = 0.01                        # (31)
 KT_OVER_D = 1.5                             # (31), D = f a / 12 the LJ well depth
 V0_OVER_VS = 0.14                           # (31) magnitude of the initial random velocities
 STRIPE_OVER_A = 5.0                         # thermostat stripe width (section 3.1)
-SKIN_OVER_A = 0.4                           # Verlet skin: fastest of 0.2-0.7 a at N = 2500
+SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 a within 10 % at N = 2500, 10000
 
-#: Largest accepted time step, in units of t*.  Measured (tests/test_pd.py, report of issue 3):
-#: a periodic PD fluid at kT = 1.5 D without thermostat keeps |dE|/K below ~1e-4 at 0.01 t*,
-#: drifts by O(1e-2) at 0.05 t*, and its energy explodes (NaN) between 0.1 and 0.15 t*.
-#: The limit keeps a factor of ~2 to the blow-up.
-DT_MAX_OVER_TSTAR = 0.05
+#: Largest accepted time step, in units of t*.  Measured on a periodic PD fluid without thermostat
+#: (leap-frog, 50 t*): at the thermostat temperature kT = 1.5 D the energy error stays below
+#: 2e-3 K up to 0.015 t*, jumps by ~10 % at 0.02 t* and explodes (NaN) at 0.025 t*; in a fluid
+#: 1.5 times hotter (the channel runs 10-30 % above kT, more at small N) it explodes at 0.0175 t*.
+#: The limit keeps a factor 2 to the blow-up at kT and 1.4 at 1.5 kT; the paper uses 0.01 t*.
+DT_MAX_OVER_TSTAR = 0.0125
 
-#: Emergent shear viscosity of the PD fluid, measured at c = 0 (Poiseuille flow, eq. (12) with the
-#: nominal width w = n a0) at N = 2500 and referred to N0 by (25): mu(N) = MU_REF sqrt(N0/N).
-MU_REF = 0.2715
+#: Emergent shear viscosity of the PD fluid referred to N0 by (25): mu(N) = MU_REF sqrt(N0/N).
+#: Measured at c = 0 in Poiseuille flow at N = 2500 with the paper's body force (28): eq. (12)
+#: with the nominal width w = n a0, mu = 1.263 +- 0.004 (blocking error of the centre-of-mass
+#: series over 3000 time units; the two halves differ by 0.6 %), so MU_REF = 0.316, with the
+#: error widened to cover the spread of the halves.
+MU_REF = 0.316
 MU_REF_ERR = 0.003
 MU_REF_MEASURED_AT = 2500
+
+#: Measured mu sqrt(N/N0) (nominal w; c = 0, seed 1, 2000-3000 time units).  It is not constant
+#: at the paper's body force (28): the dimensionless shear rate (wall rate times t*) grows as N0/N
+#: (0.34 at N = 900) and the fluid shear-thins and heats.  At equal body force (equal shear rate)
+#: N = 900 and 1600 follow (25) within the error (tests/test_pd.py).
+MU_MEASURED = {  # N: (body force, mu sqrt(N/N0), error)
+    900: ((3.822e-3, 0.2496, 0.0013), (1.376e-3, 0.350, 0.003), (0.956e-3, 0.360, 0.006)),
+    1600: ((2.150e-3, 0.2960, 0.0025), (1.376e-3, 0.330, 0.012), (1.344e-3, 0.3275, 0.0018)),
+    2500: ((1.376e-3, 0.3158, 0.0010),),
+    10000: ((0.344e-3, 0.3375, 0.0022),),
+}
 
 
 def lattice_n(n_particles: int) -> int:

@@ -81,48 +81,88 @@ class StripeBerendsen(Thermostat):
 
     @classmethod
     def example(cls, sim):
-        """A stripe thermostat on ``sim`` (PD parameters from ``sim.info`` if present)."""
-        p = sim.info.get("parameters", {})
-        box = sim.box
-        ke = sim.kinetic_energy() / max(len(sim.free_idx), 1)
-        kT = p.get("kT", ke if ke > 0 else 1.0)
+        """A stripe thermostat on ``sim`` (PD parameters from ``sim.info`` if present, else a stripe
+        of a fifth of the box at the current mean kinetic energy per free particle)."""
+        p, box = sim.info.get("parameters", {}), sim.box
+        n = max(int(np.count_nonzero(sim.state.free)), 1)
+        kT = p.get("kT") or sim.kinetic_energy() / n or 1.0
         return cls(kT=kT, width=p.get("stripe", 0.2 * box.lx), layer=p.get("a_cut", box.ly / 10),
                    y_lo=box.y_lo, y_hi=box.y_hi, dt=sim.dt)
 
     def _stripe(self, sim):
+        """Indices of the fluid particles now in the stripe 0 <= x < width."""
         st = sim.state
-        if self._fluid is None or self._fluid[0] is not st or len(self._fluid[1]) > st.n:
+        if self._fluid is None or self._fluid[0] is not st:
             self._fluid = (st, np.nonzero((st.kind == FLUID) & st.free)[0])
         fl = self._fluid[1]
         return fl[st.x[fl, 0] < self.width]
 
-    def target(self, sim) -> float:
-        """K0 for the particles now in the stripe: n_stripe kT (minus layers if dof_correction)."""
-        sel = self._stripe(sim)
-        n = len(sel)
-        if self.dof_correction and n:
-            y = sim.state.x[sel, 1]
-            k = np.clip(((y - self.y_lo) / self.layer).astype(np.intp), 0, self.n_layers - 1)
-            n -= np.count_nonzero(np.bincount(k, minlength=self.n_layers))
-        return n * self.kT
-
-    def thermal_energy(self, sim) -> float:
-        """K_a of (16) for the particles now in the stripe."""
-        st = self.state_stripe(sim)
-        return st[3]
-
-    def state_stripe(self, sim):
+    def _measure(self, sim):
+        """Stripe particles, their layers, the layer stream velocities, thermal velocities and K_a."""
         st = sim.state
         sel = self._stripe(sim)
         m = st.m[sel]
         k, u = stream_velocity(st.x[sel, 1], st.v[sel], m, self.y_lo, self.layer, self.n_layers)
         dv = st.v[sel] - u[k]
-        return sel, k, u, 0.5 * float(np.sum(m * np.einsum("ij,ij->i", dv, dv))), dv
+        return sel, k, u, dv, 0.5 * float(np.sum(m * np.einsum("ij,ij->i", dv, dv)))
+
+    def _target(self, sel, k) -> float:
+        n = len(sel)
+        if self.dof_correction:
+            n -= np.count_nonzero(np.bincount(k, minlength=self.n_layers))
+        return n * self.kT
+
+    def k0(self, sim) -> float:
+        """K0 of (16) for the particles now in the stripe: n_stripe kT (minus occupied layers with
+        dof_correction)."""
+        sel, k, *_ = self._measure(sim)
+        return self._target(sel, k)
+
+    def thermal_energy(self, sim) -> float:
+        """K_a of (16) for the particles now in the stripe."""
+        return self._measure(sim)[-1]
+
+    def target(self, sim) -> float:
+        """Aimed thermal kinetic energy per stripe particle, K0 / n_stripe (kT without dof_correction).
+
+        Per particle (like :meth:`measure`) so that the verification kit can average it over steps
+        while particles enter and leave the stripe."""
+        sel, k, *_ = self._measure(sim)
+        return self._target(sel, k) / max(len(sel), 1)
+
+    def measure(self, sim) -> float:
+        """Current thermal kinetic energy per stripe particle, K_a / n_stripe."""
+        sel, *_, Ka = self._measure(sim)
+        return Ka / max(len(sel), 1)
 
     def apply(self, sim) -> None:
-        sel, k, u, Ka, dv = self.state_stripe(sim)
+        sel, k, u, dv, Ka = self._measure(sim)
         if Ka <= 0.0:
             return
-        K0 = self.target(sim) if self.dof_correction else len(sel) * self.kT
-        lam = np.sqrt(max(1.0 + self.c * (K0 / Ka - 1.0), 0.0))
+        lam = np.sqrt(max(1.0 + self.c * (self._target(sel, k) / Ka - 1.0), 0.0))
         sim.state.v[sel] = u[k] + lam * dv
+
+
+def stripe_berendsen_plain(x, v, m, is_fluid, kT, width, layer, y_lo, n_layers, c=1.0):
+    """Readable loop version of :meth:`StripeBerendsen.apply` (teaching reference); returns new velocities."""
+    v = np.array(v, dtype=float)
+    inside = [i for i in range(len(x)) if is_fluid[i] and x[i][0] < width]
+    layers = {}
+    for i in inside:
+        k = min(max(int((x[i][1] - y_lo) / layer), 0), n_layers - 1)
+        layers.setdefault(k, []).append(i)
+    stream = {}
+    for k, members in layers.items():
+        mass = sum(m[i] for i in members)
+        stream[k] = sum(m[i] * v[i] for i in members) / mass
+    K_a = 0.0
+    for k, members in layers.items():
+        for i in members:
+            K_a += 0.5 * m[i] * float(np.dot(v[i] - stream[k], v[i] - stream[k]))
+    if K_a <= 0:
+        return v
+    lam = np.sqrt(max(1.0 + c * (len(inside) * kT / K_a - 1.0), 0.0))
+    for k, members in layers.items():
+        for i in members:
+            v[i] = stream[k] + lam * (v[i] - stream[k])
+    return v

@@ -4,7 +4,9 @@ One :class:`SPHForce` evaluates, on one set of pair arrays per step,
 
 1. the density by summation (17), ``rho_i = sum_j m psi(r_ij)`` (self term included),
    with the Lucy kernel (18);
-2. the wall values (see *Walls* below);
+2. the values of the boundary particles (walls, and proppant members in ``members="boundary"``;
+   see *Boundaries* below) and, with ``shear_correction``, the local shear factors
+   (:meth:`SPHForce.shear_factors`);
 3. the acceleration (17) with the Tait/Monaghan pressure and viscous term (19)::
 
        dv_i/dt = - sum_j m (p_i/rho_i^2 + p_j/rho_j^2 + S_ij) psi'(r_ij) e_ij
@@ -25,54 +27,75 @@ One :class:`SPHForce` evaluates, on one set of pair arrays per step,
 The pair force on ``i`` is ``-m_i m (p_i/rho_i^2 + p_j/rho_j^2 + S_ij) psi'(r) e_ij``, symmetric in
 (i, j) up to the sign of ``e_ij``: antisymmetric, so momentum is conserved to round-off.
 
-Walls
------
+Boundaries
+----------
 Wall particles (two fixed rows per wall) take part in the density sum of the fluid, in the
 pressure term and in the viscous term.  Their own values are set by ``wall_pressure``:
 
 ``"extrapolate"`` (default)
-    ``p_w = sum_f p_f psi_wf / sum_f psi_wf`` (Adami, Hu & Adams 2012, without the
+    ``p_b = sum_f p_f psi_bf / sum_f psi_bf`` (Adami, Hu & Adams 2012, without the
     body-force term, which vanishes on average for a force parallel to the wall) and
-    ``rho_w`` from the inverse of the equation of state.  A fluid particle next to the
+    ``rho_b`` from the inverse of the equation of state.  A fluid particle next to the
     wall then sees the same pressure on both sides: no spurious push into the wall and no
     density layer there, whatever the background pressure.
 ``"rho0"``
-    ``rho_w = rho_0``, ``p_w = 0``.  With the background pressure of the equilibration
+    ``rho_b = rho_0``, ``p_b = 0``.  With the background pressure of the equilibration
     (0.01 K) this pushes the first fluid rows into the wall.
 ``"summed"``
     the wall gets the summed density too (fluid neighbours plus the fixed wall-wall sum);
-    the outer wall row has half a kernel of neighbours, hence a large negative pressure.
+    the outer wall row has about half a kernel of neighbours, hence a large negative
+    pressure that sucks fluid through the wall (measured: the run diverges).
 
 and their velocity in the viscous term by ``wall_velocity``:
 
 ``"mirror"`` (default)
-    ``v_w = 2 v_wall - sum_f v_f psi_wf / sum_f psi_wf`` with ``v_wall = 0`` (Adami et al.
-    2012): the fluid velocity reflected through the wall, so the no-slip plane is the wall
-    surface, half a spacing outside the last fluid row, i.e. ``y = 0`` and ``y = w``.
+    ``v_b = 2 v_b,own - sum_f v_f psi_bf / sum_f psi_bf`` (Adami et al. 2012; ``v_own = 0``
+    for a wall): the fluid velocity reflected through the wall, so the no-slip plane is the
+    wall surface half a spacing outside the last fluid row, i.e. ``y = 0`` and ``y = w``.
 ``"zero"``
-    the wall particles' own (zero) velocity; the no-slip plane then sits near the first
-    wall row, so the profile is fast by about ``3 a0 / w`` relative to ``w = n a0``.
+    the boundary particle's own velocity (zero for a wall); the no-slip plane then sits
+    about 0.56 a0 further out, near the first wall row.
 
-Proppant members
-----------------
-With ``members_in_density`` (default) proppant members count in the density sum of their
-fluid neighbours with the fluid mass ``m`` (their two rings have the lattice spacing, like
-the walls), so the fluid next to a disk has a complete kernel and no artificial tension.
-They feel no SPH pressure or viscous force: as the paper says, proppant and fluid interact
-by the spline force (14) only (a separate :class:`refsim.forces.SplineForce`).
+Proppant members (``members``)
+------------------------------
+``"boundary"`` (default of the method)
+    members are moving boundary particles exactly like the walls: density partners,
+    extrapolated pressure, mirrored velocity about their rigid-body velocity; the SPH pair
+    forces on them go to their disk through (15).  No-slip and the fluid pressure act on the
+    disk surface.
+``"density"``
+    members count in the density sum of their fluid neighbours (with the fluid mass ``m``:
+    their two rings have the lattice spacing, like the walls) but feel no SPH force; disk and
+    fluid interact by the spline force (14) only, as the paper states.
+``"none"``
+    members are invisible to SPH (the fluid next to a disk then has half a kernel of
+    neighbours and a large tension).
+
+The spline force (14) between members and fluid or walls is a separate
+:class:`refsim.forces.SplineForce` assembled by the method.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from refsim.forces import accumulate
+from refsim.forces import accumulate_component
 from refsim.interfaces import ForceModel
 from refsim.state import FLUID, PROPPANT, WALL
 
-from .kernel import lucy, lucy_dpsi_over_r, lucy_norm
+from .kernel import lucy, lucy_norm, lucy_with_gradient
 
 WALL_PRESSURES = ("extrapolate", "rho0", "summed")
 WALL_VELOCITIES = ("mirror", "zero")
+MEMBERS = ("none", "density", "boundary")
+
+
+def _as_slice(idx: np.ndarray, n: int):
+    """A contiguous index array as a slice (views instead of gathers)."""
+    if len(idx) == 0:
+        return slice(0, 0)
+    if idx[-1] - idx[0] + 1 == len(idx):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 class SPHForce(ForceModel):
@@ -96,9 +119,11 @@ class SPHForce(ForceModel):
     f_core, a_core : float
         Core potential (20); ``f_core = 0`` switches it off.
     wall_pressure, wall_velocity : str
-        Wall treatment, see the module docstring.
-    members_in_density : bool
-        Proppant members count in the fluid density sum.
+        Boundary treatment, see the module docstring.
+    members : {"none", "density", "boundary"}
+        How proppant members take part in SPH, see the module docstring.
+    shear_correction : bool
+        Divide the viscous term by the local shear factor (:meth:`shear_factors`).
     rho_band : (float, float)
         :meth:`check` flags fluid densities outside ``rho_band * rho0``.
     """
@@ -108,7 +133,7 @@ class SPHForce(ForceModel):
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
                  wall_pressure: str = "extrapolate", wall_velocity: str = "mirror",
-                 members_in_density: bool = True, rho_band=(0.5, 1.5)):
+                 members: str = "density", shear_correction: bool = False, rho_band=(0.5, 1.5)):
         if not (m > 0 and h > 0 and rho0 > 0 and B > 0 and nu >= 0 and gamma > 0 and eps_a2 >= 0):
             raise ValueError(f"SPH force needs m, h, rho0, B, gamma > 0 and nu, eps_a2 >= 0; got "
                              f"m={m}, h={h}, rho0={rho0}, B={B}, gamma={gamma}, nu={nu}, eps_a2={eps_a2}")
@@ -116,15 +141,22 @@ class SPHForce(ForceModel):
             raise ValueError(f"core potential needs a_core > 0, got {a_core}")
         if wall_pressure not in WALL_PRESSURES:
             raise ValueError(f"wall_pressure must be one of {WALL_PRESSURES}, got {wall_pressure!r}")
+        if members not in MEMBERS:
+            raise ValueError(f"members must be one of {MEMBERS}, got {members!r}")
         if wall_velocity not in WALL_VELOCITIES:
             raise ValueError(f"wall_velocity must be one of {WALL_VELOCITIES}, got {wall_velocity!r}")
         self.m, self.h, self.rho0, self.B, self.gamma, self.nu = map(float, (m, h, rho0, B, gamma, nu))
         self.eps_a2, self.f_core, self.a_core = float(eps_a2), float(f_core), float(a_core)
         self.wall_pressure, self.wall_velocity = wall_pressure, wall_velocity
-        self.members_in_density = bool(members_in_density)
+        self.members = members
+        self.shear_correction = bool(shear_correction)
+        #: the rigid bodies whose members are boundary particles (for the rotation term of the
+        #: mirrored velocities); set by the method
+        self.bodies = None
+        self.lam = None
         self.rho_band = tuple(map(float, rho_band))
         self.cutoff = self.h
-        self.kinds = ((FLUID, FLUID), (FLUID, WALL)) + (((FLUID, PROPPANT),) if members_in_density else ())
+        self.kinds = ((FLUID, FLUID), (FLUID, WALL)) + (((FLUID, PROPPANT),) if members != "none" else ())
         #: fixed wall-wall part of the wall density (``wall_pressure="summed"``), set by :meth:`prepare`
         self.wall_self_density = None
         self.rho = None       #: densities of the last evaluation (fluid and wall entries meaningful)
@@ -136,7 +168,12 @@ class SPHForce(ForceModel):
         """A typical instance in units a0 = 1, m = 1 (rho0 = 1): h = 2.5, v_s ~ 2.45."""
         vs = np.sqrt(6.0)
         return cls(m=1.0, h=2.5, rho0=1.0, B=vs * vs / 7.0, nu=0.23 * 2.5 * vs, eps_a2=1e-3,
-                   f_core=1.0, a_core=1.0)
+                   f_core=1.0, a_core=1.0, members="boundary")
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d.update(_cache=None, rho=None, p=None, lam=None)   # recomputed at the next evaluation
+        return d
 
     # ------------------------------------------------------------------ helpers
     def pressure(self, rho):
@@ -166,112 +203,168 @@ class SPHForce(ForceModel):
         self.wall_self_density = rho
 
     def _pair_cache(self, state, pairs, sel):
-        """Index sets within ``sel`` that stay valid until the neighbour list is rebuilt."""
+        """Index sets within ``sel`` that stay valid until the neighbour list is rebuilt.
+
+        Pairs come grouped by kind category (fluid-fluid, fluid-wall, fluid-proppant, ...,
+        :data:`refsim.pairs.CATEGORY_ORDER`), so the force pairs are usually a prefix slice
+        of ``sel`` and the fluid-fluid pairs a prefix of those: views, not gathers.
+        """
         c = self._cache
         if c is not None and c["pairs"] is pairs and c["n"] == state.n:
             return c
         i, j = pairs.i[sel], pairs.j[sel]
-        ki, kj = state.kind[i], state.kind[j]
-        sph_i = (ki == FLUID) | (ki == WALL)
-        sph_j = (kj == FLUID) | (kj == WALL)
-        force = np.nonzero(sph_i & sph_j)[0]
-        ff = (ki[force] == FLUID) & (kj[force] == FLUID)
-        fw = np.nonzero(((ki == FLUID) & (kj == WALL)) | ((ki == WALL) & (kj == FLUID)))[0]
-        fw_fluid = np.where(ki[fw] == FLUID, i[fw], j[fw])
-        fw_wall = np.where(ki[fw] == FLUID, j[fw], i[fw])
-        all_force = len(force) == len(i)
-        c = dict(pairs=pairs, n=state.n, i=i, j=j, force=slice(None) if all_force else force,
-                 fi=i if all_force else i[force], fj=j if all_force else j[force],
-                 ff=np.nonzero(ff)[0], all_ff=bool(ff.all()), fw=fw, fw_fluid=fw_fluid, fw_wall=fw_wall,
-                 walls=np.unique(fw_wall), fluid=np.nonzero(state.kind == FLUID)[0],
-                 wall_all=np.nonzero(state.kind == WALL)[0])
+        kind = state.kind
+        ki, kj = kind[i], kind[j]
+        bnd_kind = np.zeros(256, bool)
+        bnd_kind[WALL] = True
+        bnd_kind[PROPPANT] = self.members == "boundary"
+        bi, bj = bnd_kind[ki], bnd_kind[kj]
+        partner_i, partner_j = (ki == FLUID) | bi, (kj == FLUID) | bj
+        force = _as_slice(np.nonzero(partner_i & partner_j)[0], len(i))
+        fki, fkj = ki[force], kj[force]
+        ff = _as_slice(np.nonzero((fki == FLUID) & (fkj == FLUID))[0], len(fki))
+        fb = np.nonzero(((ki == FLUID) & bj) | (bi & (kj == FLUID)))[0]
+        fb_fluid = np.where(ki[fb] == FLUID, i[fb], j[fb])
+        fb_bnd = np.where(ki[fb] == FLUID, j[fb], i[fb])
+        fbf = np.nonzero(((fki == FLUID) & bnd_kind[fkj]) | (bnd_kind[fki] & (fkj == FLUID)))[0]
+        boundary = np.nonzero(bnd_kind[kind])[0]
+        c = dict(pairs=pairs, n=state.n, i=i, j=j, force=force, fi=i[force], fj=j[force], ff=ff,
+                 fw=_as_slice(fb, len(i)), fw_fluid=fb_fluid, fw_wall=fb_bnd,
+                 fw_sign=np.where(ki[fb] == FLUID, 1.0, -1.0),
+                 fw_in_force=_as_slice(fbf, len(fki)),
+                 fw_in_force_fluid=np.where(fki[fbf] == FLUID, i[force][fbf], j[force][fbf]),
+                 wall_all=boundary, walls_only=np.nonzero(kind == WALL)[0])
         self._cache = c
         return c
 
     # ------------------------------------------------------------------ passes
     def densities(self, state, pairs, sel, w=None):
-        """Density pass (17): fluid densities by summation; returns (rho, psi of the pairs)."""
+        """Density pass (17): ``rho_i = m psi(0) + sum_j m psi(r_ij)``; returns (rho, psi of the pairs)."""
         c = self._pair_cache(state, pairs, sel)
         n = state.n
-        r = pairs.r[sel]
         if w is None:
-            w = lucy(r, self.h)
+            w = lucy(pairs.r[sel], self.h)
         mw = self.m * w
-        rho = np.bincount(c["i"], mw, n) + np.bincount(c["j"], mw, n)
-        rho += self.m * lucy_norm(self.h)
+        rho = np.full(n, self.m * lucy_norm(self.h))
+        rho += np.bincount(c["i"], mw, n)
+        rho += np.bincount(c["j"], mw, n)
         return rho, w
 
-    def wall_values(self, state, c, rho, p, w):
-        """Set wall densities, pressures and effective velocities in place; returns v_eff."""
-        walls = c["wall_all"]
+    def wall_values(self, state, c, rho, p, w, dx=None, dy=None):
+        """Set boundary densities and pressures in place; return the velocities the viscous term uses.
+
+        Mirror rule (``wall_velocity="mirror"``): ``v_b = 2 v_b,own - vbar_b + omega x (xbar_b - x_b)``
+        with ``vbar_b``, ``xbar_b`` the kernel-weighted mean velocity and position of the fluid
+        neighbours of b and ``omega`` the angular velocity of b's disk (0 for walls).  The last
+        term makes a rigid motion of fluid and disk together stress free: without it (Adami et
+        al.'s rule as such) a co-rotating fluid drives the disk's rotation (measured: disks
+        spinning 1.3-1.5 times the fluid's half-vorticity in the channel at c = 0.15).
+        """
+        bnd = c["wall_all"]
         v = state.v
-        if not len(walls):
+        if not len(bnd):
             return v
         n = state.n
-        if self.wall_pressure == "rho0":
-            rho[walls] = self.rho0
-            p[walls] = 0.0
-        elif self.wall_pressure == "summed":
+        ff_, ww = c["fw_fluid"], c["fw_wall"]
+        wfw = w[c["fw"]]
+        wsum = np.bincount(ww, wfw, n)[bnd]
+        has = wsum > 0
+        inv = np.where(has, 1.0 / np.where(has, wsum, 1.0), 0.0)
+        if self.wall_pressure == "summed":
+            walls = c["walls_only"]
             if self.wall_self_density is None or len(self.wall_self_density) != n:
                 raise RuntimeError("SPHForce.prepare(state, box) must be called for wall_pressure='summed'")
-            rho[walls] += self.wall_self_density[walls]
-            p[walls] = self.pressure(rho[walls])
-        fw, ff_, ww = c["fw"], c["fw_fluid"], c["fw_wall"]
-        need_sums = self.wall_pressure == "extrapolate" or self.wall_velocity == "mirror"
-        if need_sums:
-            wfw = w[fw]
-            wsum = np.bincount(ww, wfw, n)[walls]
-            has = wsum > 0
-            inv = np.where(has, 1.0 / np.where(has, wsum, 1.0), 0.0)
-        if self.wall_pressure == "extrapolate":
-            p[walls] = np.bincount(ww, p[ff_] * wfw, n)[walls] * inv
-            rho[walls] = self.density_for_pressure(p[walls])
+            rho_walls = rho[walls] + self.wall_self_density[walls]
+        if self.wall_pressure == "rho0":
+            rho[bnd] = self.rho0
+            p[bnd] = 0.0
+        else:
+            p[bnd] = np.bincount(ww, p[ff_] * wfw, n)[bnd] * inv
+            rho[bnd] = self.density_for_pressure(p[bnd])
+            if self.wall_pressure == "summed":
+                rho[walls] = rho_walls
+                p[walls] = self.pressure(rho_walls)
         if self.wall_velocity == "mirror":
             v = v.copy()
-            v[walls, 0] = -np.bincount(ww, v[ff_, 0] * wfw, n)[walls] * inv
-            v[walls, 1] = -np.bincount(ww, v[ff_, 1] * wfw, n)[walls] * inv
-        else:
-            v = v.copy()
-            v[walls] = 0.0
+            for d in range(2):
+                v[bnd, d] = 2.0 * v[bnd, d] - np.bincount(ww, v[ff_, d] * wfw, n)[bnd] * inv
+            b = self.bodies
+            if b is not None and self.members == "boundary" and b.n:
+                # rigid-rotation term: omega x (xbar_b - x_b), xbar_b the kernel centroid of b's fluid
+                om = np.zeros(n)
+                om[b.members] = b.omega[b.owner]
+                sgn = c["fw_sign"] * wfw
+                ox = np.bincount(ww, dx[c["fw"]] * sgn, n)[bnd] * inv
+                oy = np.bincount(ww, dy[c["fw"]] * sgn, n)[bnd] * inv
+                v[bnd, 0] -= om[bnd] * oy
+                v[bnd, 1] += om[bnd] * ox
         return v
 
+    def shear_factors(self, state, c, rho, r, dx, dy, dwr):
+        """Local shear-viscosity factor of the viscous term, ``lambda_i`` (``shear_correction``).
+
+        For a flow ``v_x(y)`` the viscous acceleration of (17), (19) at particle i is
+        ``nu lambda_i v_x''`` with
+
+        ``lambda_i = -(4 / rho_i) sum_j m x_ij^2 y_ij^2 psi'(r_ij) / (r_ij (r_ij^2 + eps a^2))``
+
+        (all density partners j, members and walls included): 1 for an isotropic continuum,
+        0.88-0.97 on a square lattice at h = 2.5 a0 depending on how its rows are registered
+        (:func:`refsim_sph.kernel.lattice_shear_factor`).  Dividing ``S_ij`` by the pair mean
+        ``(lambda_i + lambda_j) / 2`` (by ``lambda_f`` for a fluid-wall pair) makes the shear
+        viscosity across the channel the prescribed ``nu`` whatever the particle arrangement;
+        the pair term stays symmetric, so momentum is still conserved exactly.
+        """
+        n = state.n
+        g = dx * dx * dy * dy * dwr / (r * r + self.eps_a2)
+        lam = np.zeros(n)
+        lam += np.bincount(c["i"], g, n)
+        lam += np.bincount(c["j"], g, n)
+        lam *= -4.0 * self.m / rho
+        np.maximum(lam, 0.25, out=lam)
+        self.lam = lam
+        return lam
+
     def add_forces(self, state, pairs, sel) -> float:
+        """Density pass, boundary values, then the force pass of (17)-(20) on the same pairs.
+
+        Adds to ``state.f`` and returns the core-potential energy (20) (the SPH internal
+        energy of the equation of state is not tracked).
+        """
         c = self._pair_cache(state, pairs, sel)
-        r = pairs.r[sel]
         h = self.h
-        w = lucy(r, h)
+        r = pairs.r[sel]
+        w, dwr = lucy_with_gradient(r, h)
         rho, _ = self.densities(state, pairs, sel, w)
         p = self.pressure(rho)
-        v = self.wall_values(state, c, rho, p, w)
+        dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
+        v = self.wall_values(state, c, rho, p, w, dx_all, dy_all)
         self.rho, self.p = rho, p
-        # force pass on fluid-fluid and fluid-wall pairs
-        fsel = c["force"]
+        # force pass on the fluid-fluid and fluid-wall pairs, reusing r, psi'/r and the geometry
+        fs = c["force"]
         i, j = c["fi"], c["fj"]
-        rf = r if isinstance(fsel, slice) else r[fsel]
-        dr = pairs.dr[sel]
-        if not isinstance(fsel, slice):
-            dr = dr[fsel]
-        ri, rj = rho[i], rho[j]
-        P = p[i] / (ri * ri) + p[j] / (rj * rj)
-        dv = v[i] - v[j]
-        vr = dv[:, 0] * dr[:, 0] + dv[:, 1] * dr[:, 1]
-        S = (-16.0 * self.nu) * vr / ((ri + rj) * (rf * rf + self.eps_a2))
-        coef = (-self.m * self.m) * (P + S) * lucy_dpsi_over_r(rf, h)
+        rf, dx, dy, dwf = r[fs], dx_all[fs], dy_all[fs], dwr[fs]
+        inv_r2 = 1.0 / (rho * rho)
+        P = (p * inv_r2)[i] + (p * inv_r2)[j]
+        vx, vy = v[:, 0], v[:, 1]
+        vr = (vx[i] - vx[j]) * dx + (vy[i] - vy[j]) * dy
+        S = (-16.0 * self.nu) * vr / ((rho[i] + rho[j]) * (rf * rf + self.eps_a2))
+        if self.shear_correction:
+            lam = self.shear_factors(state, c, rho, r, dx_all, dy_all, dwr)
+            lam_pair = 0.5 * (lam[i] + lam[j])
+            lam_pair[c["fw_in_force"]] = lam[c["fw_in_force_fluid"]]
+            S /= lam_pair
+        coef = (-self.m * self.m) * (P + S) * dwf
         pe = 0.0
         if self.f_core:
             ac = self.a_core
-            if c["all_ff"]:
-                rr = rf
-                s = np.maximum(1.0 - rr * rr / (ac * ac), 0.0)
-                coef += (2.0 * self.f_core / ac) * s * s * s
-                pe = float(self.f_core * ac / 4.0 * np.sum(s ** 4))
-            elif len(c["ff"]):
-                k = c["ff"]
-                rr = rf[k]
-                s = np.maximum(1.0 - rr * rr / (ac * ac), 0.0)
-                coef[k] += (2.0 * self.f_core / ac) * s * s * s
-                pe = float(self.f_core * ac / 4.0 * np.sum(s ** 4))
-        accumulate(state.f, i, j, dr * coef[:, None])
+            k = c["ff"]
+            s = np.maximum(1.0 - rf[k] * rf[k] * (1.0 / (ac * ac)), 0.0)
+            s3 = s * s * s
+            coef[k] += (2.0 * self.f_core / ac) * s3
+            pe = float(self.f_core * ac / 4.0 * np.dot(s3, s))
+        accumulate_component(state.f[:, 0], i, j, dx * coef)
+        accumulate_component(state.f[:, 1], i, j, dy * coef)
         return pe
 
     # ------------------------------------------------------------------ diagnostics
@@ -298,69 +391,109 @@ class SPHForce(ForceModel):
 
 
 def sph_forces_plain(x, v, kind, box, *, m, h, rho0, B, nu, gamma=7.0, eps_a2=0.0, f_core=0.0, a_core=0.0,
-                     wall_pressure="extrapolate", wall_velocity="mirror", members_in_density=True,
-                     wall_self_density=None):
+                     wall_pressure="extrapolate", wall_velocity="mirror", members="density",
+                     shear_correction=False, wall_self_density=None, fixed=None, body=None, omega=None):
     """Readable O(N^2) loops computing what :class:`SPHForce` computes (teaching reference).
 
-    Returns ``(F, rho, p)``: forces on every particle, densities and pressures (fluid and wall
-    entries meaningful).  Pairs of two fixed particles are skipped, as in the neighbour list.
+    Returns ``(F, rho, p)``: forces on every particle, densities and pressures (fluid and
+    boundary entries meaningful).  Pairs the neighbour list leaves out (two fixed particles,
+    two members of one body) are skipped.  ``omega`` is the angular velocity of each particle's
+    disk (members) for the rotation term of the mirrored velocities.
     """
     n = len(x)
+    omega = np.zeros(n) if omega is None else np.asarray(omega, float)
+    fixed = (np.asarray(kind) == WALL) if fixed is None else np.asarray(fixed)
+    body = np.full(n, -1) if body is None else np.asarray(body)
 
-    def dist(a, b):
+    def sep(a, b):
         d = box.displacement(np.array(x[a] - x[b], dtype=float))
         return d, float(np.hypot(d[0], d[1]))
 
     def psi(r):
         return 5.0 / (np.pi * h * h) * (1 + 3 * r / h) * (1 - r / h) ** 3 if r < h else 0.0
 
-    def density_partner(a, b):
-        ka, kb = kind[a], kind[b]
-        if ka == WALL and kb == WALL:
-            return False
-        if PROPPANT in (ka, kb):
-            return members_in_density and FLUID in (ka, kb)
-        return True
+    def dpsi(r):
+        return -12.0 * 5.0 / (np.pi * h * h) * (r / h) / h * (1 - r / h) ** 2 if r < h else 0.0
 
+    def listed(a, b):   # what the neighbour list keeps
+        return not (fixed[a] and fixed[b]) and not (body[a] >= 0 and body[a] == body[b])
+
+    def density_pair(a, b):   # the kinds SPHForce declares
+        ka, kb = kind[a], kind[b]
+        if (ka, kb) in ((FLUID, FLUID), (FLUID, WALL), (WALL, FLUID)):
+            return True
+        return members != "none" and {ka, kb} == {FLUID, PROPPANT}
+
+    def is_boundary(a):
+        return kind[a] == WALL or (kind[a] == PROPPANT and members == "boundary")
+
+    def sph_partner(a):
+        return kind[a] == FLUID or is_boundary(a)
+
+    # 1. density by summation (17), self term included
     rho = np.full(n, m * 5.0 / (np.pi * h * h))
     for a in range(n):
         for b in range(a + 1, n):
-            if density_partner(a, b):
-                _, r = dist(a, b)
+            if listed(a, b) and density_pair(a, b):
+                _, r = sep(a, b)
                 rho[a] += m * psi(r)
                 rho[b] += m * psi(r)
     p = np.array([B * ((rho[a] / rho0) ** gamma - 1.0) for a in range(n)])
+    # 2. boundary values from the fluid neighbours
     vel = np.array(v, dtype=float).copy()
-    for wl in range(n):
-        if kind[wl] != WALL:
+    p_fluid = p.copy()
+    for b in range(n):
+        if not is_boundary(b):
             continue
-        if wall_pressure == "rho0":
-            rho[wl], p[wl] = rho0, 0.0
-        elif wall_pressure == "summed":
-            rho[wl] += wall_self_density[wl]
-            p[wl] = B * ((rho[wl] / rho0) ** gamma - 1.0)
-        wsum, psum, vsum = 0.0, 0.0, np.zeros(2)
+        wsum, psum, vsum, xsum = 0.0, 0.0, np.zeros(2), np.zeros(2)
         for f in range(n):
-            if kind[f] == FLUID:
-                _, r = dist(wl, f)
+            if kind[f] == FLUID and listed(b, f):
+                d, r = sep(f, b)                  # x_f - x_b
                 wsum += psi(r)
-                psum += p[f] * psi(r)
+                psum += p_fluid[f] * psi(r)
                 vsum += np.asarray(v[f]) * psi(r)
-        if wall_pressure == "extrapolate":
-            p[wl] = psum / wsum if wsum > 0 else 0.0
-            rho[wl] = rho0 * max(1.0 + p[wl] / B, 1e-12) ** (1.0 / gamma)
-        vel[wl] = -vsum / wsum if (wall_velocity == "mirror" and wsum > 0) else 0.0
+                xsum += d * psi(r)
+        if wall_pressure == "rho0":
+            rho[b], p[b] = rho0, 0.0
+        elif wall_pressure == "summed" and kind[b] == WALL:
+            rho[b] += wall_self_density[b]
+            p[b] = B * ((rho[b] / rho0) ** gamma - 1.0)
+        else:
+            p[b] = psum / wsum if wsum > 0 else 0.0
+            rho[b] = rho0 * max(1.0 + p[b] / B, 1e-12) ** (1.0 / gamma)
+        if wall_velocity == "mirror":
+            vel[b] = 2.0 * np.asarray(v[b]) - (vsum / wsum if wsum > 0 else 0.0)
+            if kind[b] == PROPPANT and wsum > 0:
+                off = xsum / wsum                 # kernel centroid of the fluid, relative to b
+                vel[b] += omega[b] * np.array([-off[1], off[0]])
+    # 3. local shear factors lambda_i (optional)
+    lam = np.ones(n)
+    if shear_correction:
+        lam = np.zeros(n)
+        for a in range(n):
+            for b in range(a + 1, n):
+                if listed(a, b) and density_pair(a, b):
+                    d, r = sep(a, b)
+                    g = d[0] ** 2 * d[1] ** 2 * dpsi(r) / r / (r * r + eps_a2)
+                    lam[a] += g
+                    lam[b] += g
+        lam = np.maximum(-4.0 * m * lam / rho, 0.25)
+    # 4. forces (17), (19), (20)
     F = np.zeros((n, 2))
     for a in range(n):
         for b in range(a + 1, n):
-            if kind[a] not in (FLUID, WALL) or kind[b] not in (FLUID, WALL) or (kind[a] == WALL and kind[b] == WALL):
+            if not (listed(a, b) and density_pair(a, b) and sph_partner(a) and sph_partner(b)):
                 continue
-            d, r = dist(a, b)
+            d, r = sep(a, b)
             if r >= h:
                 continue
-            dpsi = -12.0 * 5.0 / (np.pi * h * h) * (r / h) / h * (1 - r / h) ** 2
             S = -16.0 * nu / (rho[a] + rho[b]) * np.dot(vel[a] - vel[b], d) / (r * r + eps_a2)
-            fmag = -m * m * (p[a] / rho[a] ** 2 + p[b] / rho[b] ** 2 + S) * dpsi  # along e_ab
+            if shear_correction:
+                if is_boundary(a) or is_boundary(b):
+                    S /= lam[a] if kind[a] == FLUID else lam[b]
+                else:
+                    S /= 0.5 * (lam[a] + lam[b])
+            fmag = -m * m * (p[a] / rho[a] ** 2 + p[b] / rho[b] ** 2 + S) * dpsi(r)  # along e_ab
             if f_core and kind[a] == FLUID and kind[b] == FLUID and r < a_core:
                 fmag += 2.0 * f_core * (r / a_core) * (1 - r * r / a_core ** 2) ** 3
             F[a] += fmag * d / r

@@ -42,6 +42,14 @@ def lucy_dpsi_over_r(r, h: float):
     return (-12.0 * lucy_norm(h) / (h * h)) * om * om
 
 
+def lucy_with_gradient(r, h: float):
+    """``(psi(r), psi'(r) / r)`` sharing one evaluation of ``1 - r/h`` (the hot path)."""
+    om = 1.0 - np.minimum(np.asarray(r, dtype=float) * (1.0 / h), 1.0)
+    om2 = om * om
+    c = lucy_norm(h)
+    return (c * (4.0 - 3.0 * om)) * om2 * om, (-12.0 * c / (h * h)) * om2
+
+
 def lattice_density(h_over_a0: float, shift: float = 0.0, n_images: int | None = None) -> float:
     """Density sum ``sum_j m psi(r_j)`` over an infinite square lattice, in units of m / a0^2.
 

@@ -1,0 +1,105 @@
+"""The SPH parameters (30), (32) at N0 = 4e4 and their scaling to N (section 3.3), and the
+time-step limits.
+
+At N0 = 4e4: ``m = 0.09``, ``a = a0 = 0.3`` (so the nominal density ``m / a0^2 = 1``),
+``f = 0.3``, smoothing length ``a_cut = 2.5 a``, sound speed ``v_s = sqrt(6 f a / m) = 2.449``,
+``B = rho0 v_s^2 / 7`` (so ``K = gamma B = rho0 v_s^2``), ``gamma = 7``, ``eps = 1e-3``,
+kinematic viscosity ``nu = 0.23 a_cut v_s = 0.4225`` (see :mod:`refsim_sph.force` for that
+reading of (32)), body force ``g = 6e-5 f / m = 2.0e-4``, ``t* = 2 pi sqrt(m a / (6 f))`` (26)
+and the paper's step ``dt = 0.02 t*``.
+
+Across N the spacing, smoothing length and mass scale by (21), (22)
+(:func:`refsim.theory.scale_sph`) and the force constants of (14), (20) like PD's f by (22);
+``nu`` and ``g`` are model inputs and stay fixed (end of section 3.3).  So the box side
+``w = sqrt(N) a0 = 60``, the density, the sound speed, the viscosity, the Reynolds number
+(27) (~30) and the viscous time ``w^2 / (pi^2 nu) ~ 863`` are the same at every N, while
+t* and the step shrink as ``sqrt(N0 / N)``.
+"""
+from __future__ import annotations
+
+import math
+
+N0 = 4.0e4
+A0, M0, F0 = 0.3, 0.09, 0.3
+H_OVER_A = 2.5            # a_cut / a (32)
+GAMMA = 7.0
+EPS = 1.0e-3
+BETA = 0.23               # beta / (a_cut v_s) of (32), read as nu / (a_cut v_s)
+MG_OVER_F = 6.0e-5        # (32)
+DT_OVER_TSTAR = 0.02      # (32)
+#: cut-off / a of (14) for proppant-fluid and proppant-wall: 1 = truncated at r = a, purely
+#: repulsive like proppant-proppant.  With PD's 2.1 a the attractive well glues SPH fluid (which
+#: has no thermal motion to break the bond) to the disks and the disks to each other: measured
+#: mu_rel(0.15) = 3.1 with a plug-like profile at N = 2500, against 1.7 truncated at a.
+SPLINE_CUTOFF = 1.0
+P_TARGET = 0.01           # equilibration target pressure / K (section 4)
+#: mean fluid pressure / K during the run.  The equilibration ends at 0.01 K (section 4); the run
+#: then starts from the same configuration with rho0 re-solved for this mean pressure.  A
+#: background pressure p_b adds the force p_b sum_j (1/rho_i^2 + 1/rho_j^2) m^2 grad psi_ij, zero
+#: on a regular neighbourhood only: between lattice rows sliding past each other it is a
+#: registry-dependent friction.  Measured at c = 0, N = 900 (start-up from rest, RMS error of
+#: the profile over one viscous time): 0.1 % at p_b = 0, 0.2 % at 0.001 K, 1.6 % at 0.01 K,
+#: 7 % at 0.03 K; at N = 2500 from the exact profile the steady mu_eff is off by 0.04 % at
+#: p_b = 0 and 0.4 % (1.8 % on the centre line) at 0.01 K.
+P_RUN = 0.0
+
+# time-step limits (Monaghan 1992; Morris, Fox & Zhu 1997) with h_eff = a_cut / 2: the Lucy
+# kernel of support a_cut has the width (RMS radius 0.4226 a_cut) of the cubic spline of
+# smoothing length 0.531 a_cut, the h those limits are stated for.
+CFL_SOUND = 0.25
+CFL_VISCOUS = 0.125
+CFL_FORCE = 0.25
+CONTACT = 0.1             # dt <= 0.1 t*: the spline contacts (14) of proppant (omega t* = 2 pi)
+
+
+def _scale(n_particles):
+    try:
+        from refsim.theory import scale_sph
+        s = scale_sph(A0, M0, N0, n_particles)
+        return float(s["a"]), float(s["m"])
+    except ImportError:  # pragma: no cover - theory module not present
+        r = N0 / n_particles
+        return A0 * math.sqrt(r), M0 * r
+
+
+def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
+    """All physical parameters of the SPH model at ``n_particles`` lattice sites.
+
+    Returns a dict (reported as ``result.parameters``) with keys a, a0, m, f, a_cut, h_eff,
+    v_s, rho_nominal, B, K, gamma, eps, eps_a2, nu, mu0, g0, t_star, a_core, f_core,
+    spline_cutoff, p_target (equilibration), p_run (start of the run), dt_paper.
+    """
+    a, m = _scale(n_particles)
+    f = F0 * math.sqrt(N0 / n_particles)                # (22), as PD's f
+    a_cut = H_OVER_A * a
+    v_s = math.sqrt(6.0 * f * a / m)                      # = 2.449 at every N
+    rho_nom = m / a ** 2                                  # = 1
+    B = rho_nom * v_s ** 2 / GAMMA
+    nu = BETA * H_OVER_A * A0 * math.sqrt(6.0 * F0 * A0 / M0)   # fixed: 0.23 a_cut(N0) v_s
+    t_star = 2.0 * math.pi * math.sqrt(m * a / (6.0 * f))
+    g0 = MG_OVER_F * F0 / M0 if body_force is None else float(body_force)
+    return dict(a=a, a0=a, m=m, f=f, a_cut=a_cut, h_eff=0.5 * a_cut, v_s=v_s, rho_nominal=rho_nom,
+                B=B, K=GAMMA * B, gamma=GAMMA, eps=EPS, eps_a2=EPS * a * a, nu=nu, mu0=nu * rho_nom,
+                g0=g0, t_star=t_star, a_core=a, f_core=f, spline_cutoff=SPLINE_CUTOFF * a,
+                p_target=P_TARGET * GAMMA * B, p_run=P_RUN * GAMMA * B, dt_paper=DT_OVER_TSTAR * t_star)
+
+
+def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
+    """Stability limits of the explicit step (each a maximal dt).
+
+    ``sound``: ``0.25 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.125 h_eff^2 / nu``;
+    ``force``: ``0.25 sqrt(h_eff / g)`` for the body force; ``contact``: ``0.1 t*`` for the
+    spline contacts (14) of proppant members (leap-frog is unstable at ``dt > t*/pi``).
+    """
+    h = par["h_eff"]
+    lim = {"sound": CFL_SOUND * h / (par["v_s"] + v_max),
+           "viscous": CFL_VISCOUS * h * h / par["nu"] if par["nu"] > 0 else math.inf,
+           "force": CFL_FORCE * math.sqrt(h / par["g0"]) if par["g0"] > 0 else math.inf}
+    if proppant:
+        lim["contact"] = CONTACT * par["t_star"]
+    return lim
+
+
+def viscous_time(par: dict, w: float) -> float:
+    """Decay time of the slowest mode of the start-up flow, ``w^2 / (pi^2 nu)``."""
+    return w * w / (math.pi ** 2 * par["nu"])

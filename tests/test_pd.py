@@ -1,0 +1,376 @@
+"""The `pd` method (section 3.1): conservation laws, the force kernel, the stripe thermostat (16),
+the channel flow at c = 0 and the multisphere proppant."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import refsim
+from refsim.box import Box
+from refsim.forces import spline_forces_plain
+from refsim.plugins import get_method, thermostats
+from refsim.rigid import RigidBodies, disk_members
+from refsim.scene import SceneError
+from refsim.simulation import LeapFrog, Simulation
+from refsim.state import FLUID, PROPPANT, ParticleState
+from refsim_pd import params as P
+from refsim_pd.method import build_periodic, pd_forces, thermal_velocities
+from refsim_pd.thermostat import StripeBerendsen, stream_velocity
+
+
+def build(**kw):
+    sc = refsim.make_scene(method="pd", **{"steps": 1, **kw})
+    return get_method("pd").build(sc, np.random.default_rng(sc.seed))
+
+
+def energy(sim):
+    for fm in sim.forces:
+        fm.compute_energy = True
+    sim.compute_forces()
+    for fm in sim.forces:
+        fm.compute_energy = False
+    return sim.kinetic_energy() + sim.potential_energy
+
+
+def abs_momentum(sim):
+    s = sim.state
+    free = s.free
+    tot = np.sum(s.m[free, None] * np.abs(s.v[free]))
+    if sim.bodies is not None:
+        tot += np.sum(sim.bodies.mass[:, None] * np.abs(sim.bodies.vel))
+    return tot
+
+
+def spin_bodies(sim, rng):
+    """Give the bodies random translational and angular velocities (thermal-sized)."""
+    b, p = sim.bodies, sim.info["parameters"]
+    if b is None:
+        return
+    b.vel[:] = rng.normal(0, 0.3 * p["v0"], b.vel.shape)
+    b.omega[:] = rng.normal(0, 0.3 * p["v0"] / b.radius)
+    b.place(sim.state, sim.box)
+
+
+# --------------------------------------------------------------------------- parameters
+def test_parameters_at_reference_and_scaling():
+    p = P.pd_parameters(40_000)
+    assert (p.m, p.a, p.f) == (0.09, 0.3, 0.3)
+    assert p.v_s == pytest.approx(2.449, abs=1e-3) and p.t_star == pytest.approx(0.7695, abs=1e-4)
+    assert p.dt == pytest.approx(0.01 * p.t_star) and p.g0 == pytest.approx(8.6e-5)
+    assert p.kT == pytest.approx(1.5 * p.f * p.a / 12) and p.v0 == pytest.approx(0.14 * p.v_s)
+    q = P.pd_parameters(2500)  # (21)-(28): N0/N = 16
+    assert (q.a, q.m, q.f, q.g0) == pytest.approx((1.2, 1.44, 1.2, 16 * 8.6e-5))
+    assert q.v_s == pytest.approx(p.v_s) and q.t_star == pytest.approx(4 * p.t_star)
+    assert q.m / q.a0 ** 2 == pytest.approx(p.m / p.a0 ** 2) and 50 * q.a0 == pytest.approx(200 * p.a0)
+    assert q.mu == pytest.approx(4 * P.MU_REF)
+
+
+def test_build_info_and_body_force_renormalisation():
+    sim = build(concentration=0.15, n_particles=2500, seed=2)
+    info, p = sim.info, sim.info["parameters"]
+    for key in ("channel_width", "channel_width_definition", "f_p", "density", "concentration", "n_proppant",
+                "default_max_time", "min_time", "sample_every", "profile_every", "y_bounds", "overlap_tolerance"):
+        assert key in info
+    assert info["n_proppant"] == sim.bodies.n > 0 and abs(info["concentration"] - 0.15) < 0.02
+    assert sim.gravity * info["density"] == pytest.approx(info["f_p"])           # rho_s g = rho_f g0
+    assert info["f_p"] == pytest.approx(p["rho_f"] * p["g0"])
+    assert info["density"] > p["rho_f"] and sim.thermostat is not None
+    assert info["min_time"] >= info["relaxation_time"] and sim.speed_limit == pytest.approx(5 * p["v_s"])
+    assert build(n_particles=900).bodies is None                                  # c = 0: no rigid bodies
+    assert build(n_particles=900, body_force=1e-3).gravity == 1e-3
+
+
+def test_initial_state_profile_and_thermal_momentum():
+    sim = build(n_particles=900, seed=3)
+    s, p, w = sim.state, sim.info["parameters"], sim.info["channel_width"]
+    fl = s.kind == FLUID
+    stream = p["v_max_init"] * (1 - (2 * s.x[fl, 1] / w - 1) ** 2)
+    therm = s.v[fl] - np.column_stack([stream, 0 * stream])
+    assert np.abs(therm.sum(axis=0)).max() < 1e-12 * np.abs(therm).sum()        # only the stream carries momentum
+    assert p["v_max_init"] == pytest.approx(sim.info["f_p"] * w * w / (8 * p["mu"]))
+    rest = build(n_particles=900, init="rest")
+    assert np.abs(rest.momentum()).max() < 1e-12 * abs_momentum(rest)
+    susp = build(n_particles=2500, concentration=0.2, init="suspension")
+    assert susp.info["parameters"]["v_max_init"] == pytest.approx(
+        P.pd_parameters(2500).g0 * susp.info["parameters"]["rho_f"] * w * w / (8 * P.mu_pd(2500))
+        / refsim.theory.fit34(susp.info["concentration"]))
+
+
+def test_thermal_velocities_have_speed_v0_and_no_momentum():
+    v = thermal_velocities(1000, 0.3, np.random.default_rng(0))
+    assert np.abs(v.sum(axis=0)).max() < 1e-12
+    assert np.hypot(v[:, 0], v[:, 1]).mean() == pytest.approx(0.3, rel=0.01)
+
+
+def test_validate_rejects_unstable_time_step_and_tiny_disks():
+    m = get_method("pd")
+    with pytest.raises(SceneError, match="dt_factor"):
+        m.validate(refsim.Scene(method="pd", dt_factor=0.05))
+    with pytest.raises(SceneError, match="dt"):
+        m.validate(refsim.Scene(method="pd", n_particles=2500, dt=0.1))
+    m.validate(refsim.Scene(method="pd", dt_factor=P.DT_MAX_OVER_TSTAR))
+    with pytest.raises(SceneError, match="radius_ratio"):
+        m.validate(refsim.Scene(method="pd", n_particles=400, concentration=0.1))
+    m.validate(refsim.Scene(method="pd", n_particles=400, concentration=0.0))
+
+
+# --------------------------------------------------------------------------- force kernel
+@pytest.mark.parametrize("periodic", [True, False])
+def test_fast_force_equals_plain_loop(periodic):
+    if periodic:
+        sim = build_periodic(144, np.random.default_rng(4))
+    else:
+        sim = build(n_particles=144, seed=4)
+    sim.run(30)   # leave the lattice: disordered, a few pairs across the periodic boundary
+    sim.compute_forces()
+    s, p = sim.state, sim.info["parameters"]
+    ref = spline_forces_plain(s.x, p["a"], p["f"], p["a_cut"], sim.box) + s.m[:, None] * [sim.gravity, 0.0]
+    mob = s.mobile  # wall-wall pairs are never listed: compare the particles that move
+    err = np.abs(s.f[mob] - ref[mob]).max()
+    assert err <= 1e-12 * np.abs(ref[mob]).max()
+
+
+def test_contact_force_is_repulsive_and_vanishes_at_a():
+    p = P.pd_parameters(2500)
+    contact = pd_forces(p, with_proppant=True)[1]
+    r = np.linspace(0.5, 2.0, 301) * p.a
+    fm = contact.magnitude(r)
+    assert np.all(fm[r < p.a] > 0) and np.all(fm[r >= p.a] == 0)
+    assert contact.cutoff == p.a and set(contact.kinds) == {(PROPPANT, PROPPANT), (PROPPANT, 1)}
+
+
+# --------------------------------------------------------------------------- conservation
+@st.composite
+def periodic_boxes(draw):
+    n_side = draw(st.integers(12, 16))
+    seed = draw(st.integers(0, 2**31))
+    n_disks = draw(st.integers(0, 3))
+    rng = np.random.default_rng(seed)
+    w = n_side * P.pd_parameters(n_side ** 2).a0
+    centres = [[w * (k + rng.uniform(0.2, 0.4)) / 3, rng.uniform(0, w)] for k in range(n_disks)]
+    return n_side, seed, centres
+
+
+@pytest.mark.property
+@settings(max_examples=15)
+@given(periodic_boxes())
+def test_momentum_conserved_to_round_off(cfg):
+    n_side, seed, centres = cfg
+    rng = np.random.default_rng(seed)
+    sim = build_periodic(n_side ** 2, rng, proppant=centres or None, radius_ratio=0.12)
+    spin_bodies(sim, rng)
+    P0, scale = sim.momentum(), abs_momentum(sim)
+    sim.run(200)
+    assert np.abs(sim.momentum() - P0).max() < 1e-12 * scale
+
+
+def isolated_cluster(rng, with_disk=True):
+    """A cold, rotating drop of PD fluid around one disk, far from the box edges."""
+    p = P.pd_parameters(2500)
+    L = 40 * p.a
+    c = np.array([L / 2, L / 2])
+    R = 2.5 * p.a
+    g = np.arange(-6, 7) * p.a0
+    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    rr = np.hypot(*pts.T)
+    pts = pts[(rr >= (R + 0.5 * p.a if with_disk else 0)) & (rr < 6 * p.a0)] + c
+    nf = len(pts)
+    v = thermal_velocities(nf, 0.3 * p.v0, rng)
+    omega = 0.02 * p.v_s / p.a
+    v += omega * np.column_stack([-(pts[:, 1] - c[1]), pts[:, 0] - c[0]])
+    x, m, kind, body = [pts], [np.full(nf, p.m)], [np.full(nf, FLUID)], [np.full(nf, -1)]
+    bodies = None
+    if with_disk:
+        offs = disk_members(R, p.a)
+        k, mp = len(offs), 2 * p.m / p.a0 ** 2 * np.pi * R ** 2
+        x.append(np.zeros((k, 2)))
+        m.append(np.full(k, mp / k))
+        kind.append(np.full(k, PROPPANT))
+        body.append(np.zeros(k, int))
+        bodies = RigidBodies(members=nf + np.arange(k), owner=np.zeros(k, int), offsets=offs, pos=c[None].copy(),
+                             vel=np.array([[0.01, -0.02]]), angle=np.zeros(1), omega=np.array([0.5 * omega]),
+                             mass=np.array([mp]), inertia=np.array([0.5 * mp * R * R]), radius=np.array([R]))
+    xs = np.concatenate(x)
+    state = ParticleState(x=xs, v=np.concatenate([v, np.zeros((len(xs) - nf, 2))]), m=np.concatenate(m),
+                          kind=np.concatenate(kind), body=np.concatenate(body))
+    box = Box(L, 0.0, L, periodic_y=True)
+    if bodies is not None:
+        bodies.place(state, box)
+    sim = Simulation(state, box, pd_forces(p, with_disk, walls=False), LeapFrog(p.dt), bodies=bodies,
+                     skin=p.skin, info={"parameters": p.as_dict()})
+    return sim, p
+
+
+@pytest.mark.parametrize("with_disk", [False, True])
+def test_angular_momentum_conserved_for_isolated_cluster(with_disk):
+    sim, p = isolated_cluster(np.random.default_rng(5), with_disk)
+    s = sim.state
+    L0 = sim.angular_momentum()
+    scale = np.sum(s.m * np.hypot(*s.x.T) * np.hypot(*s.v.T))
+    sim.run(200)
+    lo, hi = s.x.min(), s.x.max()
+    assert 3 * p.a_cut < lo and hi < sim.box.lx - 3 * p.a_cut      # never interacted across the boundary
+    assert abs(sim.angular_momentum() - L0) < 1e-12 * scale
+    assert abs(L0) > 1e-3 * scale                                   # the test is not trivial
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("centres", [None, [[6.0, 10.0], [30.0, 40.0]]])
+def test_energy_conserved_without_thermostat(centres):
+    """Periodic box at about the operating temperature, 2000 steps of 0.01 t*.
+
+    Measured (N = 400): max |E(t) - E(0)| / K about 1e-3 (the O(dt^2) fluctuation of
+    velocity Verlet's shadow energy), linear drift over the run below 2e-4 K.
+    """
+    rng = np.random.default_rng(6)
+    sim = build_periodic(400, rng, proppant=centres, radius_ratio=0.15, v0=2 * P.pd_parameters(400).v0)
+    spin_bodies(sim, rng)
+    sim.run(200)                              # melt the lattice first
+    E0, Es, Ks, ts = energy(sim), [], [], []
+    for _ in range(100):
+        sim.run(20)
+        Es.append(energy(sim)), Ks.append(sim.kinetic_energy()), ts.append(sim.time)
+    Es, K = np.asarray(Es), np.mean(Ks)
+    slope = np.polyfit(np.asarray(ts) - ts[0], Es, 1)[0]
+    assert np.max(np.abs(Es - E0)) < 4e-3 * K
+    assert abs(slope * (ts[-1] - ts[0])) < 1e-3 * K
+
+
+# --------------------------------------------------------------------------- thermostat
+def test_thermostat_registered_and_example():
+    assert thermostats()["berendsen-stripe"][0] is StripeBerendsen
+    sim = build(n_particles=900)
+    th = StripeBerendsen.example(sim)
+    th.apply(sim)
+    assert th.measure(sim) == pytest.approx(th.target(sim), rel=1e-12)
+    assert th.thermal_energy(sim) == pytest.approx(th.k0(sim), rel=1e-12) and th.target(sim) == th.kT
+    from refsim import testing                    # and on a generic periodic box of the kit
+    from refsim.forces import SplineForce
+    model = SplineForce.example()
+    testing.check_thermostat(StripeBerendsen, lambda: testing.make_sim(
+        model, *testing.lattice_state(model, 12, np.random.default_rng(0), velocity=0.3)))
+    testing.check_thermostat(StripeBerendsen, lambda: build_periodic(400, np.random.default_rng(1)))
+
+
+@pytest.mark.property
+@settings(max_examples=25)
+@given(st.integers(0, 2**31), st.sampled_from([None, 5.0, 50.0]), st.booleans())
+def test_thermostat_reaches_target_and_keeps_layer_momenta(seed, tau_steps, dof):
+    rng = np.random.default_rng(seed)
+    sim = build(n_particles=900, seed=seed % 1000)
+    s, p = sim.state, sim.info["parameters"]
+    s.v[s.kind == FLUID] *= rng.uniform(0.3, 3.0)                   # too hot or too cold
+    dt = sim.dt
+    th = StripeBerendsen(p["kT"], p["stripe"], p["a_cut"], 0.0, sim.info["channel_width"], dt=dt,
+                         tau=None if tau_steps is None else tau_steps * dt, dof_correction=dof)
+    sel = th._stripe(sim)
+    k, u0 = stream_velocity(s.x[sel, 1], s.v[sel], s.m[sel], 0.0, p["a_cut"], th.n_layers)
+    v_out = s.v[~np.isin(np.arange(s.n), sel)].copy()
+    K_before, K0 = th.thermal_energy(sim), th.k0(sim)
+    th.apply(sim)
+    k, u1 = stream_velocity(s.x[sel, 1], s.v[sel], s.m[sel], 0.0, p["a_cut"], th.n_layers)
+    assert np.abs(u1 - u0).max() < 1e-12 * np.abs(u0).max()           # layer momenta unchanged
+    assert np.array_equal(s.v[~np.isin(np.arange(s.n), sel)], v_out)  # nothing outside the stripe
+    Ka = th.thermal_energy(sim)
+    c = 1.0 if tau_steps is None else 1.0 / tau_steps
+    assert Ka == pytest.approx(K_before + c * (K0 - K_before), rel=1e-10)   # Berendsen: K -> K + dt/tau (K0 - K)
+
+
+def fluid_temperature_profile(sim, n_layers=10, sub=5):
+    """Thermal kinetic energy per fluid particle in ``n_layers`` layers across the channel
+    (stream velocity from ``n_layers * sub`` finer layers so the shear does not count as heat)."""
+    s, w = sim.state, sim.info["channel_width"]
+    fl = s.kind == FLUID
+    k, u = stream_velocity(s.x[fl, 1], s.v[fl], s.m[fl], 0.0, w / (n_layers * sub), n_layers * sub)
+    dv = s.v[fl] - u[k]
+    e = 0.5 * s.m[fl] * np.einsum("ij,ij->i", dv, dv)
+    cnt = np.bincount(k, minlength=n_layers * sub)
+    e = np.bincount(k, e, n_layers * sub) / np.maximum(cnt - 1, 1)   # one dof pair per layer mean
+    return e.reshape(n_layers, sub).mean(axis=1)
+
+
+@pytest.mark.slow
+def test_thermostat_holds_temperature_in_sheared_channel():
+    """N = 2500, c = 0, Poiseuille flow at the paper's Re: the stripe sits at K0 after every step; the
+    viscous heat is carried to it by the flow.  Measured: the fluid warms from 0.6 kT (the v0 start)
+    to 1.1 kT at the centre and 1.3 kT at the walls, the time-averaged profile is within +-10 % of
+    its mean and its mean within 1.1-1.25 kT.  Without the thermostat it would pass 2 kT."""
+    sim = build(n_particles=2500, seed=7)
+    p, th = sim.info["parameters"], sim.thermostat
+    sim.run(3000)                                                    # warm-up, ~ 0.3 relaxation times
+    prof = []
+    for _ in range(40):
+        sim.run(100)
+        assert th.thermal_energy(sim) == pytest.approx(th.k0(sim), rel=1e-10)
+        prof.append(fluid_temperature_profile(sim) / p["kT"])
+    T = np.mean(prof, axis=0)
+    assert 1.0 < T.mean() < 1.35
+    assert np.max(np.abs(T / T.mean() - 1)) < 0.15
+
+
+# --------------------------------------------------------------------------- channel flow
+@pytest.mark.slow
+def test_proppant_never_crosses_wall_or_overlaps():
+    """c = 0.3, N = 2500 (38 disks, R/a = 2.45), 4000 steps.  No member of a disk ever enters another
+    disk's outer ring (the chord polygon of its members), no member reaches a wall row, and centre gaps
+    stay above -OVERLAP_TOLERANCE a.  Measured: gaps reach -0.36 a (rings interlock and the fluid
+    pressure presses them; members come to 0.88 a), members stay >= 1.2 a0 inside the channel."""
+    from refsim_pd.method import OVERLAP_TOLERANCE
+    sim = build(n_particles=2500, concentration=0.3, seed=8)
+    b, p, w = sim.bodies, sim.info["parameters"], sim.info["channel_width"]
+    k_outer = int(round(2 * np.pi * (b.radius[0] - 0.5 * p["a"]) / p["a"]))
+    ring = (b.radius[0] - 0.5 * p["a"]) * np.cos(np.pi / k_outer)     # inscribed radius of the outer ring
+    seen = {"gap": np.inf, "inside": np.inf, "y": (np.inf, -np.inf)}
+
+    def watch(sim):
+        x = sim.state.x[b.members]
+        d = x[:, None] - b.pos[None]                                  # member -> every body centre
+        sim.box.displacement(d)
+        r = np.hypot(d[..., 0], d[..., 1])
+        r[np.arange(len(x)), b.owner] = np.inf
+        seen["inside"] = min(seen["inside"], r.min() - ring)
+        seen["gap"] = min(seen["gap"], b.min_gap(sim.box)[0])
+        seen["y"] = (min(seen["y"][0], x[:, 1].min()), max(seen["y"][1], x[:, 1].max()))
+
+    sim.attach(watch, 20)
+    sim.run(4000)
+    assert seen["inside"] > 0
+    assert seen["gap"] > -OVERLAP_TOLERANCE * p["a"]
+    assert seen["y"][0] > 0.25 * p["a0"] and seen["y"][1] < w - 0.25 * p["a0"]
+
+def channel_viscosity(n, g, time, seed=1):
+    """mu of (12) (nominal width w = n a0) and its relative standard error from a c = 0 run."""
+    res = refsim.run(method="pd", n_particles=n, seed=seed, time=time, body_force=g)
+    return res, res.mu_eff, res.mu_eff_stderr / res.mu_eff
+
+
+def check_25(n1, n2, g1, g2, time):
+    (r1, mu1, e1), (r2, mu2, e2) = channel_viscosity(n1, g1, time), channel_viscosity(n2, g2, time)
+    ratio, err = mu1 / mu2, mu1 / mu2 * math.hypot(e1, e2)
+    assert abs(ratio - math.sqrt(n2 / n1)) < 3 * err, (ratio, err, math.sqrt(n2 / n1))
+    return r1, r2
+
+
+@pytest.mark.slow
+def test_c0_profile_parabolic_and_viscosity_follows_25_at_equal_shear_rate():
+    """(25), mu ~ f t*/a, is a statement about the fluid: tested at equal body force, i.e. equal
+    dimensionless shear rate (wall rate x t* ~ 0.1) and equal heating per t* at both resolutions.
+
+    Measured (seed 1, 2000 time units): N = 900: mu = 2.33 +- 0.02 (w_h = 57.6, deviation from the
+    best parabola 1.2 %); N = 1600: mu = 1.65 +- 0.06 (w_h = 58.1, deviation 0.7 %); ratio 1.41 +- 0.05
+    against sqrt(1600/900) = 1.333.  In 1500 time units the deviation of the N = 900 profile is
+    2.4 %, mostly the noise of the time average.
+    """
+    for r in check_25(900, 1600, 1.376e-3, 1.376e-3, 1500):   # the paper's body force at N = 2500
+        assert r.parabola_deviation < 0.03
+        assert abs(r.hydrodynamic_width - r.channel_width) < 0.05 * r.channel_width
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured: with the paper's body force (28) the PD fluid shear-thins "
+                   "and slips at small N (wall shear rate x t* = 0.34 at N = 900): mu sqrt(N/N0) = 0.250, 0.296, "
+                   "0.316, 0.338 at N = 900, 1600, 2500, 10000 (errors <= 0.003); mu(900)/mu(1600) = 1.12-1.17 "
+                   "against 1.333")
+def test_viscosity_follows_25_with_paper_scaling_at_small_n():
+    check_25(900, 1600, P.pd_parameters(900).g0, P.pd_parameters(1600).g0, 1500)
