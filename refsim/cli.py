@@ -111,7 +111,8 @@ def cmd_run(a) -> int:
         res = refsim.run(a.scene, out=a.out, progress=progress, checkpoint_every=a.checkpoint_every,
                          overwrite=a.overwrite, **fields)
         out = a.out
-    print(f"{res.method}: c = {res.concentration:.4f} ({res.n_proppant} disks), N = {res.n_particles}, "
+    print(f"{res.method}: c = {res.concentration:.4f} ({res.n_proppant} disks), N = {res.n_particles} "
+          f"({res.n_total} particles with walls and members), "
           f"{res.steps} steps of dt = {res.dt:.4g} (t = {res.time:.4g}), {res.stopped_because}")
     print(f"v_av   = {res.v_av:.6g} +- {res.v_av_stderr:.2g}  (steady from t = {res.steady_from_time:.4g})")
     print(f"mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}  (eq. 12, w = {res.channel_width:.4g}, "

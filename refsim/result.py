@@ -47,6 +47,7 @@ class Result:
     hydrodynamic_width: float = float("nan")
     v_max: float = float("nan")
     v_av_layers: float = float("nan")
+    n_total: int = 0
     n_proppant: int = 0
     concentration_requested: float = 0.0
     stopped_because: str = ""

@@ -75,6 +75,17 @@ class Run:
         start = analysis.detect_steady(rows)
         return analysis.block_average(v[start:]), start
 
+    def halves_agree(self, start: int) -> bool:
+        """Geweke-style stationarity check: the block-averaged means of the two halves of the
+        steady window agree within two combined standard errors (catches a slow drift that
+        MSER alone accepts)."""
+        v = np.asarray(self.com.v[start:])
+        if len(v) < 64:
+            return False
+        h = len(v) // 2
+        a, b = analysis.block_average(v[:h]), analysis.block_average(v[h:])
+        return abs(a.mean - b.mean) <= 2.0 * np.hypot(a.stderr, b.stderr)
+
     def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None):
         """Run until the stopping rule says so; calls ``progress(run)`` now and then."""
         sim = self.sim
@@ -93,7 +104,7 @@ class Run:
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 est, start = self.steady_estimate()
                 if est is not None and start < 0.8 * len(self.com.v) and \
-                        est.stderr <= self.scene.rtol * abs(est.mean):
+                        est.stderr <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
                     self.stopped_because = (f"steady state with relative standard error "
                                             f"{est.stderr / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
                     self.done = True
@@ -136,7 +147,7 @@ class Run:
         n = sim.state.n
         return Result(
             method=self.method_name, concentration=float(info["concentration"]),
-            n_particles=int(n), seed=int(scene.seed), steps=int(sim.step_count), dt=float(sim.dt),
+            n_particles=int(scene.n_particles), n_total=int(n), seed=int(scene.seed), steps=int(sim.step_count), dt=float(sim.dt),
             time=float(sim.time), channel_width=float(w),
             channel_width_definition=info.get("channel_width_definition", "w = n a0"),
             body_force=float(sim.gravity), density=float(info["density"]), f_p=float(f_p),

@@ -4,7 +4,6 @@ coupling, equilibration (section 4), time step, and the channel physics at c = 0
 Tolerances are stated in each test; the slow ones (marked) run the channel to steady state.
 """
 import json
-import math
 import time
 
 import numpy as np

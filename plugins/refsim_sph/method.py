@@ -234,9 +234,10 @@ class SPHMethod(Method):
         tau = P.viscous_time(par, w)
         t_min, t_max = self.run_times(scene, tau, has_p)
         par_out = dict(par)
-        par_out.update(info_eq)
-        par_out.update(dt=dt, dt_limits=lim, rho0=sph.rho0, rho_fluid_mean=rho_mean, nu_sph=sph.nu, g=g, v_max_start=vm, viscous_time=tau,
-                       wall_pressure=sph.wall_pressure, wall_velocity=sph.wall_velocity,
+        par_out.update({("eq_rho0" if k == "rho0" else k): v for k, v in info_eq.items()})
+        par_out.update(dt=dt, dt_limits=lim, rho0=sph.rho0, rho_fluid_mean=rho_mean, nu_sph=sph.nu, g=g,
+                       v_max_start=vm, viscous_time=tau, wall_pressure=sph.wall_pressure,
+                       wall_velocity=sph.wall_velocity,
                        members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par["a"],
                        reynolds=ch.rho_f ** 2 * par["g0"] * w ** 3 / (8 * par["mu0"] ** 2),
                        mach=par["g0"] * w * w / (8 * par["nu"]) / par["v_s"])
