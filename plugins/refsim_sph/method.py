@@ -142,7 +142,8 @@ class SPHMethod(Method):
         The slowest mode of the start-up decays as ``exp(-t / tau)``; its initial relative size
         ``A0`` is ~1 from rest, ~2.5 c from the pure-fluid profile at concentration c (measured:
         v_av falls by 40 % at c = 0.15) and ~c from the ``suspension`` profile, so
-        ``min_time = tau ln(A0 / TRANSIENT)`` (e.g. 3.6 tau at c = 0.15 from the Poiseuille start,
+        ``min_time = tau_s ln(A0 / TRANSIENT)`` with ``tau_s = tau / (mu_s / mu)`` the suspension's
+        viscous time, mu_s / mu estimated by fit (34) (e.g. 3.6 tau_s at c = 0.15 from the Poiseuille start,
         4.6 tau from rest); from the exact profile at c = 0 there is no transient to wait for and
         ``min_time = tau / 4``.  ``default_max_time = min_time + 3 tau`` leaves three viscous times to
         average over (the disk arrangement keeps relaxing long after the momentum, DESIGN.md).
@@ -154,8 +155,12 @@ class SPHMethod(Method):
             a0 = min(1.0, c)
         else:
             a0 = min(1.0, 2.5 * c)
-        t_min = tau * max(0.25, math.log(a0 / cls.TRANSIENT)) if a0 > cls.TRANSIENT else 0.25 * tau
-        return t_min, t_min + 3.0 * tau
+        # the slowest mode decays with the suspension's viscosity, estimated by fit (34) (or Einstein)
+        from refsim import theory
+        rel = float(theory.einstein(c) if scene.viscosity_model == "einstein" else theory.fit34(c))
+        tau_s = tau / rel
+        t_min = tau_s * max(0.25, math.log(a0 / cls.TRANSIENT)) if a0 > cls.TRANSIENT else 0.25 * tau
+        return t_min, t_min + 3.0 * tau_s
 
     def time_step(self, scene, par=None) -> tuple[float, dict]:
         """``(dt, limits)`` for ``scene``; raises SceneError if a given dt exceeds the limits."""
