@@ -76,7 +76,7 @@ def test_build_info_and_body_force_renormalisation():
     assert sim.gravity * info["density"] == pytest.approx(info["f_p"])           # rho_s g = rho_f g0
     assert info["f_p"] == pytest.approx(p["rho_f"] * p["g0"])
     assert info["density"] > p["rho_f"] and sim.thermostat is not None
-    assert info["min_time"] >= info["relaxation_time"] and sim.speed_limit == pytest.approx(5 * p["v_s"])
+    assert info["min_time"] >= 3 * info["relaxation_time"] and sim.speed_limit == pytest.approx(5 * p["v_s"])
     assert build(n_particles=900).bodies is None                                  # c = 0: no rigid bodies
     assert build(n_particles=900, body_force=1e-3).gravity == 1e-3
 
@@ -220,8 +220,9 @@ def test_angular_momentum_conserved_for_isolated_cluster(with_disk):
 def test_energy_conserved_without_thermostat(centres):
     """Periodic box at about the operating temperature, 2000 steps of 0.01 t*.
 
-    Measured (N = 400): max |E(t) - E(0)| / K about 1e-3 (the O(dt^2) fluctuation of
-    velocity Verlet's shadow energy), linear drift over the run below 2e-4 K.
+    Measured (N = 400, T = 1.24-1.31 kT): max |E(t) - E(0)| / K = 1.8e-3 (1.9e-3 with two disks),
+    the O(dt^2) fluctuation of velocity Verlet's shadow energy; linear drift over the 2000 steps
+    -9e-5 K (-2e-5 K with disks).  (|E| is 0.4-0.45 K.)
     """
     rng = np.random.default_rng(6)
     sim = build_periodic(400, rng, proppant=centres, radius_ratio=0.15, v0=2 * P.pd_parameters(400).v0)
@@ -293,9 +294,10 @@ def fluid_temperature_profile(sim, n_layers=10, sub=5):
 @pytest.mark.slow
 def test_thermostat_holds_temperature_in_sheared_channel():
     """N = 2500, c = 0, Poiseuille flow at the paper's Re: the stripe sits at K0 after every step; the
-    viscous heat is carried to it by the flow.  Measured: the fluid warms from 0.6 kT (the v0 start)
-    to 1.1 kT at the centre and 1.3 kT at the walls, the time-averaged profile is within +-10 % of
-    its mean and its mean within 1.1-1.25 kT.  Without the thermostat it would pass 2 kT."""
+    viscous heat is carried to it by the flow.  Measured (steps 3000-7000): T(y)/kT = 1.29 at the
+    walls to 1.10 at the centre, mean 1.19, at most 10 % from the mean.  The v0 start is at 0.6 kT;
+    without the thermostat the fluid stays at 0.6-0.84 kT over this window (viscous heating alone
+    adds ~0.4 % of kT per time unit), so the test fails if the stripe does not act."""
     sim = build(n_particles=2500, seed=7)
     p, th = sim.info["parameters"], sim.thermostat
     sim.run(3000)                                                    # warm-up, ~ 0.3 relaxation times
@@ -305,7 +307,7 @@ def test_thermostat_holds_temperature_in_sheared_channel():
         assert th.thermal_energy(sim) == pytest.approx(th.k0(sim), rel=1e-10)
         prof.append(fluid_temperature_profile(sim) / p["kT"])
     T = np.mean(prof, axis=0)
-    assert 1.0 < T.mean() < 1.35
+    assert 1.05 < T.mean() < 1.35
     assert np.max(np.abs(T / T.mean() - 1)) < 0.15
 
 
@@ -339,38 +341,40 @@ def test_proppant_never_crosses_wall_or_overlaps():
     assert seen["gap"] > -OVERLAP_TOLERANCE * p["a"]
     assert seen["y"][0] > 0.25 * p["a0"] and seen["y"][1] < w - 0.25 * p["a0"]
 
-def channel_viscosity(n, g, time, seed=1):
-    """mu of (12) (nominal width w = n a0) and its relative standard error from a c = 0 run."""
-    res = refsim.run(method="pd", n_particles=n, seed=seed, time=time, body_force=g)
-    return res, res.mu_eff, res.mu_eff_stderr / res.mu_eff
+def channel_viscosity(n, g, time, seeds):
+    """mu of (12) (nominal width w = n a0) at c = 0: mean over seeds and its standard error.
 
-
-def check_25(n1, n2, g1, g2, time):
-    (r1, mu1, e1), (r2, mu2, e2) = channel_viscosity(n1, g1, time), channel_viscosity(n2, g2, time)
-    ratio, err = mu1 / mu2, mu1 / mu2 * math.hypot(e1, e2)
-    assert abs(ratio - math.sqrt(n2 / n1)) < 3 * err, (ratio, err, math.sqrt(n2 / n1))
-    return r1, r2
+    The error is the seed-to-seed scatter (or the mean blocking error if larger): independent runs
+    of this fluid differ by 4-8 % in 1500 time units, three to four times the blocking error of one
+    run, so one run's error bar is not to be trusted here.
+    """
+    runs = [refsim.run(method="pd", n_particles=n, seed=s, time=time, body_force=g) for s in seeds]
+    mu = np.array([r.mu_eff for r in runs])
+    err = max(mu.std(ddof=1) / math.sqrt(len(mu)), np.mean([r.mu_eff_stderr for r in runs]) / math.sqrt(len(mu)))
+    return runs, mu.mean(), err
 
 
 @pytest.mark.slow
 def test_c0_profile_parabolic_and_viscosity_follows_25_at_equal_shear_rate():
     """(25), mu ~ f t*/a, is a statement about the fluid: tested at equal body force, i.e. equal
     dimensionless shear rate (wall rate x t* ~ 0.1) and equal heating per t* at both resolutions.
+    (With the paper's body force (28) the shear rate x t* grows as N0/N, 0.34 at N = 900, and the
+    fluid shear-thins: mu(900)/mu(1600) = 1.12-1.17 measured, see refsim_pd.params.MU_MEASURED.)
 
-    Measured (seed 1, 2000 time units): N = 900: mu = 2.33 +- 0.02 (w_h = 57.6, deviation from the
-    best parabola 1.2 %); N = 1600: mu = 1.65 +- 0.06 (w_h = 58.1, deviation 0.7 %); ratio 1.41 +- 0.05
-    against sqrt(1600/900) = 1.333.  In 1500 time units the deviation of the N = 900 profile is
-    2.4 %, mostly the noise of the time average.
+    Measured (seeds 1-3, 1000 time units each): mu(900) = 2.297, 2.240, 2.101, mean 2.213 +- 0.058;
+    mu(1600) = 1.677, 1.634, 1.619, mean 1.643 +- 0.018; ratio 1.346 +- 0.038 against sqrt(1600/900)
+    = 1.333.  Single profiles deviate from their best parabola by 0.9-3.2 % (mostly the noise of the
+    time average); the seed-averaged profiles by about 1 %.
     """
-    for r in check_25(900, 1600, 1.376e-3, 1.376e-3, 1500):   # the paper's body force at N = 2500
-        assert r.parabola_deviation < 0.03
-        assert abs(r.hydrodynamic_width - r.channel_width) < 0.05 * r.channel_width
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: with the paper's body force (28) the PD fluid shear-thins "
-                   "and slips at small N (wall shear rate x t* = 0.34 at N = 900): mu sqrt(N/N0) = 0.250, 0.296, "
-                   "0.316, 0.338 at N = 900, 1600, 2500, 10000 (errors <= 0.003); mu(900)/mu(1600) = 1.12-1.17 "
-                   "against 1.333")
-def test_viscosity_follows_25_with_paper_scaling_at_small_n():
-    check_25(900, 1600, P.pd_parameters(900).g0, P.pd_parameters(1600).g0, 1500)
+    from refsim.analysis import fit_parabola
+    g, seeds = 1.376e-3, (1, 2, 3)      # g: the paper's body force at N = 2500
+    (runs1, mu1, e1), (runs2, mu2, e2) = (channel_viscosity(n, g, 1000, seeds) for n in (900, 1600))
+    ratio, err = mu1 / mu2, mu1 / mu2 * math.hypot(e1 / mu1, e2 / mu2)
+    assert abs(ratio - math.sqrt(1600 / 900)) < 3 * err, (ratio, err, mu1, e1, mu2, e2)
+    assert err < 0.1 * ratio                                   # the test can fail
+    for runs in (runs1, runs2):
+        w = runs[0].channel_width
+        y = np.asarray(runs[0].profile["y"]) - 0.5 * w
+        fit = fit_parabola(y, np.mean([r.profile["v"] for r in runs], axis=0))
+        assert fit.deviation < 0.02, fit.deviation
+        assert abs(fit.width - w) < 0.05 * w

@@ -150,15 +150,20 @@ class PDMethod(Method):
         g = p.g0 * ch.rho_f / ch.rho_s                                  # (33): rho_s g = rho_f g0
         thermo = StripeBerendsen(kT=p.kT, width=p.stripe, layer=p.a_cut, y_lo=0.0, y_hi=w, dt=p.dt)
         tau = relaxation_time(w, p.mu, ch.rho_f)
-        min_time = {"rest": 2.0, "poiseuille": 0.5, "suspension": 0.5}[scene.init] * tau
-        if has_bodies:
-            min_time = max(min_time, tau)
+        # shortest sensible run (relaxation times tau): a c = 0 start from (9) only has the ~0.3 tau
+        # warm-up from the cold v0 start (0.6 kT); from rest, or from the fluid profile at c > 0 (off
+        # by fit34(c)), the slowest mode must decay: at 1 tau the centre-of-mass velocity of c = 0.15
+        # was measured still 5 % above its plateau, at 3 tau the remaining bias is < 1 %.
+        if scene.init == "rest" or (has_bodies and scene.init == "poiseuille"):
+            min_time = 3.0 * tau
+        else:
+            min_time = (1.0 if has_bodies else 0.5) * tau
         info = dict(
             channel_width=w,
             channel_width_definition=("w = n a0: n fluid lattice rows of spacing a0, the walls' inner rows "
                                       "at y = -a0/2 and w + a0/2"),
             f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
-            default_max_time=6.0 * tau, min_time=min_time, sample_every=1, profile_every=5,
+            default_max_time=8.0 * tau, min_time=min_time, sample_every=1, profile_every=5,
             y_bounds=ch.y_bounds, overlap_tolerance=OVERLAP_TOLERANCE * p.a, relaxation_time=tau,
             sound_speed=p.v_s,
             parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,

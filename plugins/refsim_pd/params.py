@@ -40,22 +40,23 @@ SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 
 DT_MAX_OVER_TSTAR = 0.0125
 
 #: Emergent shear viscosity of the PD fluid referred to N0 by (25): mu(N) = MU_REF sqrt(N0/N).
-#: Measured at c = 0 in Poiseuille flow at N = 2500 with the paper's body force (28): eq. (12)
-#: with the nominal width w = n a0, mu = 1.263 +- 0.004 (blocking error of the centre-of-mass
-#: series over 3000 time units; the two halves differ by 0.6 %), so MU_REF = 0.316, with the
-#: error widened to cover the spread of the halves.
-MU_REF = 0.316
+#: Measured at c = 0 in Poiseuille flow at N = 2500 with the paper's body force (28), eq. (12) with
+#: the nominal width w = n a0: mu = 1.263, 1.289, 1.262 (seeds 1-3; 3000, 1500, 1500 time units),
+#: mean 1.271 +- 0.009 (seed scatter), so MU_REF = 0.318 +- 0.003.
+MU_REF = 0.318
 MU_REF_ERR = 0.003
 MU_REF_MEASURED_AT = 2500
 
-#: Measured mu sqrt(N/N0) (nominal w; c = 0, seed 1, 2000-3000 time units).  It is not constant
-#: at the paper's body force (28): the dimensionless shear rate (wall rate times t*) grows as N0/N
-#: (0.34 at N = 900) and the fluid shear-thins and heats.  At equal body force (equal shear rate)
-#: N = 900 and 1600 follow (25) within the error (tests/test_pd.py).
-MU_MEASURED = {  # N: (body force, mu sqrt(N/N0), error)
+#: Measured mu sqrt(N/N0) (nominal w; c = 0, seed 1, 2000-3000 time units; the errors are blocking
+#: errors of one run, which underestimate the seed-to-seed scatter, 2-8 %, by a factor 2-4).
+#: It is not constant at the paper's body force (28): the dimensionless shear rate (wall rate
+#: times t*) grows as N0/N (0.34 at N = 900, 0.1 at 2500, 0.025 at 10000) and the fluid shear-thins
+#: and heats.  At equal body force (equal shear rate) N = 900 and 1600 follow (25) within the
+#: seed scatter (tests/test_pd.py).
+MU_MEASURED = {  # N: ((body force, mu sqrt(N/N0), error), ...)
     900: ((3.822e-3, 0.2496, 0.0013), (1.376e-3, 0.350, 0.003), (0.956e-3, 0.360, 0.006)),
     1600: ((2.150e-3, 0.2960, 0.0025), (1.376e-3, 0.330, 0.012), (1.344e-3, 0.3275, 0.0018)),
-    2500: ((1.376e-3, 0.3158, 0.0010),),
+    2500: ((1.376e-3, 0.3178, 0.0022),),
     10000: ((0.344e-3, 0.3375, 0.0022),),
 }
 
