@@ -28,7 +28,8 @@ PRESETS = {
         "seeds": 5,
         "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
         "rtol": 0.05,
-        "max_time": 300.0,
+        "max_time": None,               # method default (a few relaxation times)
+        "init": "suspension",           # start from the fit-(34) profile: short transient
         "fig4_concentrations": [0.15, 0.3],
         "fig5_concentrations": [0.0, 0.15, 0.3],
         "fig7_particles": 3200,

@@ -75,6 +75,20 @@ class Run:
         start = analysis.detect_steady(rows)
         return analysis.block_average(v[start:]), start
 
+    def slow_mode_floor(self, start: int) -> float:
+        """A lower bound on the standard error of the mean COM velocity from the slowest
+        hydrodynamic mode: a window of length T holds at most ``T / (2 tau)`` independent samples
+        of a mode that relaxes in ``tau`` (the method's ``relaxation_time``).  Blocking cannot see
+        correlations longer than the window; seed-to-seed scatter in PD is 3-4x the blocking
+        error without this floor."""
+        tau = self.sim.info.get("relaxation_time")
+        t, v = self.com.arrays()
+        if not tau or len(v) - start < 2:
+            return 0.0
+        window = float(t[-1] - t[start])
+        n_eff = max(window / (2.0 * tau), 1.0)
+        return float(np.std(v[start:], ddof=1) / np.sqrt(n_eff))
+
     def halves_agree(self, start: int) -> bool:
         """Geweke-style stationarity check: the block-averaged means of the two halves of the
         steady window agree within two combined standard errors (catches a slow drift that
@@ -103,10 +117,11 @@ class Run:
             self.wall_seconds += _time.perf_counter() - t0
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 est, start = self.steady_estimate()
+                err = max(est.stderr, self.slow_mode_floor(start)) if est is not None else np.inf
                 if est is not None and start < 0.8 * len(self.com.v) and \
-                        est.stderr <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
+                        err <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
                     self.stopped_because = (f"steady state with relative standard error "
-                                            f"{est.stderr / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
+                                            f"{err / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
                     self.done = True
             if sim.step_count >= self.max_steps and not self.done:
                 self.stopped_because = ("reached the requested length" if not self.adaptive else
@@ -134,7 +149,7 @@ class Run:
         if est is None:
             mean, err = (float(v.mean()) if len(v) else float("nan")), float("nan")
         else:
-            mean, err = float(est.mean), float(est.stderr)
+            mean, err = float(est.mean), max(float(est.stderr), self.slow_mode_floor(start))
         t_from = float(t[start]) if len(t) else 0.0
         w, f_p = info["channel_width"], info["f_p"]
         mu = f_p * w ** 2 / (12.0 * mean) if mean else float("nan")

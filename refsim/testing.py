@@ -150,18 +150,17 @@ def check_time_reversibility(integrator_cls=LeapFrog, model=None, steps: int = 2
 
 
 def check_thermostat(thermostat_cls, sim_factory, steps: int = 300, rtol: float = 0.05) -> None:
-    """After ``steps`` steps the thermostat's measured thermal kinetic energy is within ``rtol``
-    of its ``target(sim)`` (averaged over the last third of the run)."""
+    """The thermostat's measured thermal kinetic energy over its ``target(sim)``, averaged step by
+    step over the last third of ``steps`` steps, is 1 within ``rtol``."""
     sim = sim_factory()
     th = thermostat_cls.example(sim)
     sim.thermostat = th
-    vals = []
+    ratios = []
     for k in range(steps):
         sim.step()
-        if k >= 2 * steps // 3:
-            vals.append(th.measure(sim))
-    target = th.target(sim)
-    assert abs(np.mean(vals) - target) <= rtol * abs(target), (thermostat_cls.name, np.mean(vals), target)
+        if k >= 2 * steps // 3:      # step by step: a stripe thermostat's particle set changes
+            ratios.append(th.measure(sim) / th.target(sim))
+    assert abs(np.mean(ratios) - 1.0) <= rtol, (thermostat_cls.name, np.mean(ratios))
 
 
 def check_force_model(model) -> None:

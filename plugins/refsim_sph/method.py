@@ -253,9 +253,16 @@ class SPHMethod(Method):
                                       "mirrored wall velocities put the SPH no-slip condition there"),
             f_p=ch.rho_f * par["g0"], density=ch.rho_s, concentration=ch.concentration,
             n_proppant=ch.n_proppant, default_max_time=t_max, min_time=t_min, sample_every=1, profile_every=5,
+            relaxation_time=tau / _relative(scene, ch.concentration),
             y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par["a"], parameters=par_out,
             sound_speed=par["v_s"], viscosity=par["mu0"],
         )
         sim.speed_limit = 5.0 * par["v_s"]
         sim.channel = ch
         return sim
+
+
+def _relative(scene, c):
+    """Estimated mu_s(c)/mu_s(0) (fit (34) or Einstein) for run lengths and error floors."""
+    from refsim import theory
+    return float(theory.einstein(c) if scene.viscosity_model == "einstein" else theory.fit34(c))
