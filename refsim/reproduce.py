@@ -44,6 +44,7 @@ PRESETS = {
         "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
         "rtol": 0.01,
         "max_time": None,
+        "init": "poiseuille",           # the paper's start
         "fig4_concentrations": [0.15, 0.3],
         "fig5_concentrations": [0.0, 0.15, 0.3],
         "fig7_particles": 80000,
