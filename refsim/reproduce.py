@@ -29,7 +29,7 @@ PRESETS = {
         "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
         "rtol": 0.05,
         "max_time": None,               # method default (a few relaxation times)
-        "init": "suspension",           # start from the fit-(34) profile: short transient
+        "init": "poiseuille",           # the paper's start; "suspension" biases PD toward (34) (see notes)
         "fig4_concentrations": [0.15, 0.3],
         "fig5_concentrations": [0.0, 0.15, 0.3],
         "fig7_particles": 3200,

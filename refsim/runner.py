@@ -118,7 +118,8 @@ class Run:
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 est, start = self.steady_estimate()
                 err = max(est.stderr, self.slow_mode_floor(start)) if est is not None else np.inf
-                if est is not None and start < 0.8 * len(self.com.v) and \
+                # a start at MSER's search limit (half the series) means "not steady yet"
+                if est is not None and start < 0.45 * len(self.com.v) and \
                         err <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
                     self.stopped_because = (f"steady state with relative standard error "
                                             f"{err / abs(est.mean):.3g} <= rtol {self.scene.rtol}")

@@ -154,7 +154,9 @@ class PDMethod(Method):
         # warm-up from the cold v0 start (0.6 kT); from rest, or from the fluid profile at c > 0 (off
         # by fit34(c)), the slowest mode must decay: at 1 tau the centre-of-mass velocity of c = 0.15
         # was measured still 5 % above its plateau, at 3 tau the remaining bias is < 1 %.
-        if scene.init == "rest" or (has_bodies and scene.init == "poiseuille"):
+        # The "suspension" start is only as close as fit (34) is to the PD suspension, which at small
+        # R/a it is not (measured mu_rel ~ 1.1 at c = 0.25, N = 1600, against 1.95): it gets the same 3 tau.
+        if scene.init == "rest" or has_bodies:
             min_time = 3.0 * tau
         else:
             min_time = (1.0 if has_bodies else 0.5) * tau
