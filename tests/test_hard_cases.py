@@ -121,3 +121,18 @@ def test_divergence_from_an_absurd_time_step_is_caught():
     with pytest.raises(DivergenceError) as e:
         sim.run(200)
     assert e.value.step <= 200 and "likely cause" in str(e.value)
+
+
+def test_sph_density_out_of_band_is_caught():
+    """Squeezing the fluid into half its area doubles the density: the watch names it."""
+    sc, sim = build(method="sph", n_particles=400, seed=0, steps=1)
+    sim.run(10)
+    fl = sim.state.kind == 0
+    w = sim.info["channel_width"]
+    sim.state.x[fl, 0] *= 0.5           # all fluid into the left half of the channel
+    sim.needs_forces = True
+    sim.compute_forces()
+    with pytest.raises(DivergenceError, match="outside"):
+        sim.watch()
+    assert sim.step_count == 10         # put back to the last good state
+    assert sim.state.x[fl, 0].max() > 0.6 * w
