@@ -91,14 +91,16 @@ class Run:
 
     def halves_agree(self, start: int) -> bool:
         """Geweke-style stationarity check: the block-averaged means of the two halves of the
-        steady window agree within two combined standard errors (catches a slow drift that
-        MSER alone accepts)."""
+        steady window agree within two combined standard errors, or within half of ``rtol``
+        (catches a slow drift that MSER alone accepts)."""
         v = np.asarray(self.com.v[start:])
         if len(v) < 64:
             return False
         h = len(v) // 2
         a, b = analysis.block_average(v[:h]), analysis.block_average(v[h:])
-        return abs(a.mean - b.mean) <= 2.0 * np.hypot(a.stderr, b.stderr)
+        # a drift below half the asked tolerance is accepted even when the noise is tiny (SPH)
+        allowed = max(2.0 * np.hypot(a.stderr, b.stderr), 0.5 * self.scene.rtol * abs(a.mean + b.mean) / 2)
+        return abs(a.mean - b.mean) <= allowed
 
     def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None):
         """Run until the stopping rule says so; calls ``progress(run)`` now and then."""

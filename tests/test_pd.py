@@ -378,3 +378,47 @@ def test_c0_profile_parabolic_and_viscosity_follows_25_at_equal_shear_rate():
         fit = fit_parabola(y, np.mean([r.profile["v"] for r in runs], axis=0))
         assert fit.deviation < 0.02, fit.deviation
         assert abs(fit.width - w) < 0.05 * w
+
+
+def test_disk_exclusion_removes_the_displaced_fluid_exactly():
+    """The fluid removed for the disks is n_p pi R_ex^2 / a0^2 sites, R_ex = R - 0.12 a: a cut at R
+    left the bulk of c = 0.15, N = 1600 1.4-2.1 % too dilute and mu_rel at 0.5-0.6 of Einstein's excess."""
+    import math
+    import refsim
+    from refsim.plugins import get_method
+    from refsim_pd import method as M, params as PP
+    for seed in (1, 2):
+        sim = get_method("pd").build(refsim.make_scene(method="pd", n_particles=1600, concentration=0.15,
+                                                       seed=seed), np.random.default_rng(seed))
+        p = PP.pd_parameters(1600)
+        info = sim.info["parameters"]
+        r_ex = info["R"] - M.DISPLACED_GAP_OVER_A * p.a
+        n_p = sim.info["n_proppant"]
+        assert info["n_fluid"] == 1600 - round(n_p * math.pi * r_ex ** 2 / p.a0 ** 2)
+
+
+@pytest.mark.slow
+def test_relative_viscosity_at_c010_exceeds_one():
+    """mu_rel(c = 0.1) > 1 by more than its error at N = 1600 (R/a = 1.96), eq. (1): 1 + 2c = 1.2.
+
+    Two seeds each at c = 0 and 0.1, 3.2 relaxation times (18000 steps), mu from the mean COM velocity
+    of the second half; the error is the seed scatter.  With the disks cut at R (bulk fluid 1-2 %
+    too dilute) the measured mu_rel was 0.94-1.0 at c = 0.05."""
+    mus = {}
+    for c in (0.0, 0.1):
+        vals = []
+        for seed in (1, 2):
+            sim = get_method("pd").build(refsim.make_scene(method="pd", n_particles=1600, concentration=c,
+                                                           seed=seed), np.random.default_rng(seed))
+            sim.run(9000)
+            v = []
+            for _ in range(90):
+                sim.run(100)
+                v.append(sim.com_velocity()[0])
+            w, f_p = sim.info["channel_width"], sim.info["f_p"]
+            vals.append(f_p * w * w / (12 * np.mean(v)))
+        mus[c] = np.array(vals)
+    rel = mus[0.1].mean() / mus[0.0].mean()
+    err = rel * math.hypot(mus[0.1].std(ddof=1) / mus[0.1].mean(), mus[0.0].std(ddof=1) / mus[0.0].mean()) / math.sqrt(2)
+    err = max(err, 0.03 * rel)          # two seeds under-estimate the scatter: at least 3 %
+    assert rel - 1.0 > 2 * err, (mus, rel, err)

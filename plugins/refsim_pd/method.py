@@ -12,7 +12,9 @@ import math
 
 import numpy as np
 
-from refsim.channel import build_channel, set_flow_profile
+from scipy.spatial import cKDTree
+
+from refsim.channel import build_channel, place_disks, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method
 from refsim.scene import SceneError
@@ -31,14 +33,20 @@ MIN_R_OVER_A = 1.5
 #: fluid fits between two disks) presses members to ~0.88 a: gaps down to -0.36 a are measured at
 #: c = 0.3.  Beyond -0.6 a a member would have to come within ~0.7 a of another (force ~ 100 f).
 OVERLAP_TOLERANCE = 0.6
-#: Lattice sites closer than EXCLUSION_OVER_R * R to a disk centre are removed.  An isolated disk in
-#: the equilibrated fluid displaces pi R_ex^2 of bulk fluid with R_ex = R - (0.08 +- 0.06) a (the
-#: adsorbed first shell at R + 0.4 a, 2.4 times the bulk density, fills the gap down to the outer
-#: members at R - a/2), so cutting at R keeps the bulk fluid of a suspension at the density of the
-#: pure fluid.  Cutting at R + a/2 (no initial overlap) instead leaves the bulk 5-8 % too dilute at
-#: R/a = 2.45, c = 0.15, and this fluid's viscosity falls ~4 % per % of density: mu_rel < 1.
-#: The overlapping sites between R and R + a/2 are relaxed by :func:`relax_overlaps`.
+#: Fixed cut (in R) of the lattice sites around a disk, used only by :func:`build_periodic`; the
+#: channel scenes remove an exact count instead (:data:`DISPLACED_GAP_OVER_A`).  A cut at R removes
+#: ~1 site per disk more than the pi R_ex^2, R_ex = R - (0.08-0.14) a, a disk displaces: at
+#: R/a = 1.96, c = 0.15 the bulk was 1.4-2.1 % too dilute, and this fluid's viscosity falls
+#: ~4-7 % per % of density, which gave mu_rel(0.05) < 1.
 EXCLUSION_OVER_R = 1.0
+#: Radius R_ex = R - DISPLACED_GAP_OVER_A a of the bulk fluid an equilibrated disk displaces.  The
+#: fluid sites removed for the disks are the n_p pi R_ex^2 / a0^2 lattice sites nearest to a disk
+#: centre (:func:`exclusion_radius`), an exact count, not a cut at a fixed radius: the number of
+#: lattice sites inside a fixed radius scatters by ~1 site per disk with the disk's lattice offset.
+#: Measured at N = 1600, R/a = 1.96, c = 0.15 (seed 1, 2; bulk = > R + 2.5 a from disks, > 3 a from
+#: walls; pure fluid 0.4645 / a^2 ...): cut at R: bulk 0.4580, 0.4546 (-1.4 %, -2.1 %) and
+#: mu = 1.715, 1.583; cut at 0.95 R: 0.4626, 0.4577 and mu = 1.808, 1.731 (c = 0: 1.48-1.63).
+DISPLACED_GAP_OVER_A = 0.12
 #: Overlap relaxation: largest remaining force (in f; the lattice forces are ~0.15 f) and step (in a).
 RELAX_FMAX, RELAX_STEP = 1.0, 0.02
 
@@ -97,6 +105,28 @@ def relax_overlaps(sim, fmax: float, step: float, max_iter: int = 1000) -> int:
     return it
 
 
+def exclusion_radius(centres: np.ndarray, n_side: int, a0: float, r_ex: float, periodic_y: bool = False) -> float:
+    """Distance cut that removes exactly round(n_p pi r_ex^2 / a0^2) fluid lattice sites.
+
+    The lattice is that of :func:`refsim.channel.build_channel` (``n_side`` rows of spacing ``a0``);
+    sites are ranked by their distance to the nearest disk centre (periodic in x) and the cut is put
+    half-way between the last removed and the first kept site.
+    """
+    centres = np.asarray(centres, float).reshape(-1, 2)
+    if not len(centres):
+        return 0.0
+    w = n_side * a0
+    g = (np.arange(n_side) + 0.5) * a0
+    gx, gy = np.meshgrid(g, g)
+    size = [w, w if periodic_y else 1e9]
+    c = np.column_stack([centres[:, 0] % w, centres[:, 1] % w if periodic_y else centres[:, 1]])
+    dist, _ = cKDTree(c, boxsize=size).query(np.column_stack([gx.ravel(), gy.ravel()]), k=1)
+    d = np.sort(dist)
+    k = int(round(len(centres) * math.pi * r_ex ** 2 / a0 ** 2))
+    k = min(max(k, 0), len(d) - 1)
+    return float(0.5 * (d[k - 1] + d[k])) if k > 0 else float(0.5 * d[0])
+
+
 def relaxation_time(w: float, mu: float, rho: float) -> float:
     """Slowest viscous relaxation time w^2 / (pi^2 nu) of channel flow, nu = mu / rho."""
     return w * w * rho / (math.pi ** 2 * mu)
@@ -128,10 +158,18 @@ class PDMethod(Method):
     def build(self, scene, rng):
         self.validate(scene)
         p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor, body_force=scene.body_force)
-        R = scene.radius_ratio * math.isqrt(p.n) * p.a0
+        n_side = math.isqrt(p.n)
+        w0 = n_side * p.a0
+        R = scene.radius_ratio * w0
+        if scene.proppant:
+            centres = np.asarray(scene.proppant, float).reshape(-1, 2)
+        else:   # the same random sequential addition (same rng draws) build_channel would do
+            n_p = int(round(scene.concentration * w0 ** 2 / (math.pi * R ** 2)))
+            centres = place_disks(n_p, R, w0, gap=0.5 * p.a, wall_gap=0.5 * p.a, rng=rng)
+        excl = exclusion_radius(centres, n_side, p.a0, R - DISPLACED_GAP_OVER_A * p.a) if len(centres) else R
         ch = build_channel(n_particles=p.n, concentration=scene.concentration, spacing=p.a0, member_spacing=p.a,
                            mass=p.m, rng=rng, radius_ratio=scene.radius_ratio, density_ratio=scene.density_ratio,
-                           proppant=scene.proppant, exclusion=R * EXCLUSION_OVER_R)
+                           proppant=centres if len(centres) else scene.proppant, exclusion=excl)
         st, w = ch.state, ch.w
         has_bodies = ch.bodies is not None
         # initial stream profile (9), n = 1, of the pure fluid (or the suspension's, fit34/einstein)
