@@ -68,6 +68,20 @@ def _progress_printer(stream=sys.stderr, every: float = 10.0):
     return show
 
 
+def add_run_length_arguments(p, what: str = "the run") -> None:
+    """The run-length and start options shared by ``refsim run`` and ``refsim sweep``."""
+    from .scene import INITS
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--steps", type=int, help=f"number of time steps of {what}")
+    g.add_argument("--time", type=float, help=f"simulated time of {what}")
+    g.add_argument("--until-steady", action="store_true", default=None, dest="until_steady",
+                   help=f"stop {what} at steady state with relative standard error --rtol (the default)")
+    p.add_argument("--rtol", type=float, help="asked relative standard error of v_av (default 0.03)")
+    p.add_argument("--max-time", type=float, dest="max_time", help=f"cap on simulated time of {what}")
+    p.add_argument("--init", choices=list(INITS), help="start profile")
+    p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
+
+
 def _add_run(sub):
     p = sub.add_parser("run", help="run one channel scene", description=(
         "Run one channel scene (section 4) and write DIR/result.json and DIR/arrays.npz. "
@@ -77,18 +91,10 @@ def _add_run(sub):
     p.add_argument("--concentration", type=float, help="proppant area fraction c of eq. (29), 0..0.5")
     p.add_argument("--particles", type=int, dest="n_particles", help="number of lattice sites N")
     p.add_argument("--seed", type=int, help="random seed (proppant placement, thermal velocities)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--steps", type=int, help="number of time steps")
-    g.add_argument("--time", type=float, help="simulated time")
-    g.add_argument("--until-steady", action="store_true", default=None, dest="until_steady",
-                   help="stop at steady state with relative standard error --rtol (the default)")
-    p.add_argument("--rtol", type=float, help="asked relative standard error of v_av (default 0.03)")
-    p.add_argument("--max-time", type=float, dest="max_time", help="cap on simulated time for --until-steady")
-    p.add_argument("--init", choices=["poiseuille", "rest", "suspension"], help="start profile")
+    add_run_length_arguments(p)
     p.add_argument("--profile-every", type=int, dest="profile_every", help="keep a profile snapshot every K steps")
     p.add_argument("--body-force", type=float, dest="body_force", help="body force g per unit mass")
     p.add_argument("--dt", type=float, help="time step (default: from the stability limits)")
-    p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
     p.add_argument("--out", help="output folder")
     p.add_argument("--resume", metavar="DIR", help="continue the stopped run in DIR")
     p.add_argument("--overwrite", action="store_true", help="replace another scene's result in --out")

@@ -542,15 +542,8 @@ def add_parser(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler, e.g. tcp://host:8786")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--steps", type=int, help="time steps per run")
-    g.add_argument("--time", type=float, help="simulated time per run")
-    g.add_argument("--until-steady", action="store_true", default=None, dest="until_steady",
-                   help="stop each run at steady state (the default)")
-    p.add_argument("--rtol", type=float, help="asked relative standard error of v_av")
-    p.add_argument("--max-time", type=float, dest="max_time", help="cap on simulated time of a run")
-    p.add_argument("--init", choices=["poiseuille", "rest", "suspension"], help="start profile")
-    p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
+    from .cli import add_run_length_arguments
+    add_run_length_arguments(p, "each run")
     p.add_argument("--out", required=True, metavar="DIR", help="the sweep folder")
     p.add_argument("--overwrite", action="store_true", help="discard a sweep of another plan in --out")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
