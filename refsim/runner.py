@@ -26,9 +26,11 @@ class Run:
     The stopping rule is one of: a fixed number of steps (``scene.steps`` or
     ``scene.time / dt``), or *until steady*: the run is checked every ``check_every``
     steps and stops once it has run at least ``min_time`` (the method's estimate of the
-    slowest relaxation), the centre-of-mass series has a detected stationary part
-    (:func:`refsim.analysis.steady_mean`) and the standard error of its mean is below
-    ``rtol * |mean|``; it stops anyway at ``max_time``.
+    slowest relaxation), the centre-of-mass series (and, with proppant, the proppant spread)
+    has a stationary part found by MSER (:func:`refsim.analysis.detect_steady`) that starts
+    before MSER's search limit, the two halves of that part agree (:meth:`halves_agree`), and
+    the standard error of its mean (blocking, bounded below by :meth:`slow_mode_floor`) is
+    below ``rtol * |mean|``; it stops anyway at ``max_time``.
     """
 
     def __init__(self, method, scene, sim):
