@@ -134,11 +134,17 @@ class Pairs:
         Minimum-image separations ``x[i] - x[j]`` by component (updated by :meth:`update`).
     dr : ndarray, shape (M, 2)
         The same as an (M, 2) view.
-    r2, r : ndarray, shape (M,)
-        Squared and plain pair distances.
+    r2 : ndarray, shape (M,)
+        Squared pair distances.
+    r : ndarray, shape (M,)
+        Pair distances, computed on first use after each :meth:`update` (the spline force
+        needs only ``r2``).
+    wrap_x : slice or ndarray or None
+        The pairs that may need the periodic image in x before the next rebuild (set by
+        :class:`NeighbourList`, which bounds how far particles move); ``None`` = all pairs.
     """
 
-    def __init__(self, i: np.ndarray, j: np.ndarray):
+    def __init__(self, i: np.ndarray, j: np.ndarray, wrap_x=None):
         self.i = np.ascontiguousarray(i, dtype=np.intp)
         self.j = np.ascontiguousarray(j, dtype=np.intp)
         m = len(self.i)
@@ -146,28 +152,41 @@ class Pairs:
         self.dx, self.dy = self._d[0], self._d[1]
         self.dr = self._d.T
         self.r2 = np.zeros(m)
-        self.r = np.zeros(m)
+        self._r = np.zeros(m)
+        self._r_valid = False
         self._buf = np.empty(m)
         self._select: dict = {}
+        self.wrap_x = wrap_x
 
     def __len__(self):
         return len(self.i)
 
+    @property
+    def r(self) -> np.ndarray:
+        if not self._r_valid:
+            np.sqrt(self.r2, out=self._r)
+            self._r_valid = True
+        return self._r
+
     def update(self, x: np.ndarray, box: Box) -> None:
-        """Recompute separations and distances for the current positions (1-D gathers: fast)."""
+        """Recompute separations for the current positions (1-D gathers; the periodic image
+        only where :attr:`wrap_x` says a pair can straddle the box edge)."""
         buf = self._buf
         for d, col in ((self.dx, x[:, 0]), (self.dy, x[:, 1])):
             np.subtract(col.take(self.i), col.take(self.j), out=d)
-        for d, period, on in ((self.dx, box.lx, True), (self.dy, box.ly, box.periodic_y)):
-            if on:
-                np.multiply(d, 1.0 / period, out=buf)
-                np.rint(buf, out=buf)
-                buf *= period
-                d -= buf
+        w = self.wrap_x
+        if w is None:
+            _minimum_image(self.dx, box.lx, buf)
+        elif not (isinstance(w, slice) and w.start == w.stop):
+            d = self.dx[w]
+            d -= np.rint(d * (1.0 / box.lx)) * box.lx
+            self.dx[w] = d
+        if box.periodic_y:
+            _minimum_image(self.dy, box.ly, buf)
         np.multiply(self.dx, self.dx, out=self.r2)
         np.multiply(self.dy, self.dy, out=buf)
         self.r2 += buf
-        np.sqrt(self.r2, out=self.r)
+        self._r_valid = False
 
     def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
         """Pairs whose (unordered) kind pair is in ``kinds``, cached per build: a ``slice`` when
@@ -178,15 +197,25 @@ class Pairs:
             m = np.zeros(len(self.i), bool)
             for a, b in kinds:
                 m |= ((ki == a) & (kj == b)) | ((ki == b) & (kj == a))
-            idx = np.nonzero(m)[0]
-            if len(idx) == 0:
-                sel = slice(0, 0)
-            elif idx[-1] - idx[0] + 1 == len(idx):
-                sel = slice(int(idx[0]), int(idx[-1]) + 1)
-            else:
-                sel = idx
+            sel = _as_slice(np.nonzero(m)[0])
             self._select[key] = sel
         return sel
+
+
+def _minimum_image(d: np.ndarray, period: float, buf: np.ndarray) -> None:
+    np.multiply(d, 1.0 / period, out=buf)
+    np.rint(buf, out=buf)
+    buf *= period
+    d -= buf
+
+
+def _as_slice(idx: np.ndarray):
+    """A sorted index array as a slice when it is contiguous."""
+    if len(idx) == 0:
+        return slice(0, 0)
+    if idx[-1] - idx[0] + 1 == len(idx):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 class NeighbourList:
@@ -195,13 +224,22 @@ class NeighbourList:
     Pairs between two fixed particles and between members of the same rigid body
     are excluded at build time (they never exert forces that matter).
 
+    Rebuild rule.  With ``d_k`` the displacement of particle k since the last build and
+    any common shift ``s``, ``|d_i - d_j| <= |d_i - s| + |d_j - s|``.  Taking ``s`` the
+    midrange of the displacements (per component) and ``e1 >= e2`` the two largest
+    ``|d_k - s|``, no pair left out (farther than ``cutoff + skin`` at the build) can have
+    come closer than ``cutoff`` while ``e1 + e2 <= skin``.  This is the textbook rule
+    (``max |d_k| <= skin / 2``) made blind to a uniform drift, so a channel flow rebuilds
+    about half as often.  The list is also rebuilt when a particle has moved more than
+    :attr:`max_drift` (which bounds the pairs that can straddle the periodic edge, see
+    :attr:`Pairs.wrap_x`).
+
     Parameters
     ----------
     cutoff : float
         Largest interaction range of the force models.
     skin : float
-        Verlet skin; the list is rebuilt when a particle has moved more than
-        ``skin / 2`` since the last build.
+        Verlet skin.
     finder : {"kdtree", "cells", "brute"}
     """
 
@@ -211,6 +249,8 @@ class NeighbourList:
         if finder not in FINDERS:
             raise ValueError(f"finder must be one of {sorted(FINDERS)}, got {finder!r}")
         self.cutoff, self.skin, self.finder = float(cutoff), float(skin), finder
+        #: largest single-particle displacement between rebuilds
+        self.max_drift = 2.0 * self.skin + 0.5 * self.cutoff
         self.pairs: Pairs | None = None
         self._x0 = None
         self.n_builds = 0
@@ -219,21 +259,43 @@ class NeighbourList:
     def needs_rebuild(self, x: np.ndarray, box: Box) -> bool:
         if self.pairs is None or self._x0 is None or len(self._x0) != len(x):
             return True
+        n = len(x)
+        if n < 2:
+            return False
         d = box.displacement(x - self._x0)
-        return float(np.max(np.einsum("ij,ij->i", d, d), initial=0.0)) > (0.5 * self.skin) ** 2
+        d2 = np.einsum("ij,ij->i", d, d)
+        if float(d2.max()) > self.max_drift ** 2:
+            return True
+        d -= 0.5 * (d.max(axis=0) + d.min(axis=0))
+        e2 = np.einsum("ij,ij->i", d, d)
+        top = np.partition(e2, n - 2)[n - 2:]
+        return float(np.sqrt(top[0]) + np.sqrt(top[1])) > self.skin
 
     def build(self, state, box: Box) -> Pairs:
         if not np.isfinite(state.x).all():
             bad = np.nonzero(~np.isfinite(state.x).all(axis=1))[0]
             raise FloatingPointError(f"non-finite positions of particles {bad[:10].tolist()}")
-        p = FINDERS[self.finder](state.x, box, self.cutoff + self.skin)
+        reach = self.cutoff + self.skin
+        p = FINDERS[self.finder](state.x, box, reach)
         i, j = p[:, 0], p[:, 1]
         keep = ~(state.fixed[i] & state.fixed[j])
         bi, bj = state.body[i], state.body[j]
         keep &= ~((bi >= 0) & (bi == bj))
         i, j = i[keep], j[keep]
-        order = np.argsort(_category(state.kind[i], state.kind[j]), kind="stable")
-        self.pairs = Pairs(i[order], j[order])
+        # radix sort on a small integer key (numpy's stable sort of int8 is O(M))
+        order = np.argsort(_category(state.kind[i], state.kind[j]).astype(np.int8), kind="stable")
+        i, j = i[order], j[order]
+        # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
+        # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
+        # is not wrapped, and its pair separation (< reach + 2 max_drift < lx / 2) is the raw one.
+        xs = state.x[:, 0] % box.lx
+        margin = reach + self.max_drift
+        if 2.0 * (reach + 2.0 * self.max_drift) < box.lx:
+            near = (xs < margin) | (xs > box.lx - margin)
+            wrap = _as_slice(np.nonzero(near[i] | near[j])[0])
+        else:
+            wrap = None
+        self.pairs = Pairs(i, j, wrap_x=wrap)
         self._x0 = state.x.copy()
         self.n_builds += 1
         return self.pairs

@@ -91,9 +91,10 @@ class RigidBodies:
         return F, T
 
     def place(self, state, box) -> None:
-        """Put member positions and velocities where the body poses say (v = V + omega x arm)."""
+        """Put member positions (folded into the periodic cell, like every particle) and velocities
+        where the body poses say (v = V + omega x arm)."""
         arm = self.arms()
-        state.x[self.members] = self.pos[self.owner] + arm
+        state.x[self.members] = box.wrap(self.pos[self.owner] + arm)
         state.v[self.members, 0] = self.vel[self.owner, 0] - self.omega[self.owner] * arm[:, 1]
         state.v[self.members, 1] = self.vel[self.owner, 1] + self.omega[self.owner] * arm[:, 0]
 

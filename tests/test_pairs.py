@@ -71,3 +71,76 @@ def test_fixed_pairs_and_same_body_pairs_excluded():
     stt = ParticleState(x=x, v=np.zeros_like(x), m=1.0, kind=[1, 1, 2, 2, 0], body=[-1, -1, 0, 0, -1])
     p = NeighbourList(1.0, 0.0).build(stt, box)
     assert as_set(np.column_stack([p.i, p.j])) == {(2, 4), (3, 4)}
+
+
+@pytest.mark.property
+@given(st.integers(0, 10_000), st.floats(0.1, 0.6), st.floats(-3.0, 3.0), st.floats(0.0, 0.3),
+       st.floats(0.02, 0.4))
+def test_verlet_list_complete_under_drift_and_shear(seed, skin, drift, shear, noise):
+    """The drift-blind rebuild rule and the edge-only periodic image keep every pair within the
+    cut-off, with the right separations, in a walled box under uniform drift plus shear plus noise;
+    a pure drift never triggers a rebuild until ``max_drift``."""
+    rng = np.random.default_rng(seed)
+    box = Box(30.0, 0.0, 10.0)
+    x = rng.random((300, 2)) * [30.0, 10.0]
+    stt = ParticleState(x=x, v=np.zeros_like(x), m=1.0, kind=0)
+    nl = NeighbourList(1.0, skin)
+    for _ in range(12):
+        pairs = nl.update(stt, box)
+        exact = box.displacement(stt.x[pairs.i] - stt.x[pairs.j])
+        np.testing.assert_allclose(pairs.dr, exact, atol=1e-12)
+        np.testing.assert_allclose(pairs.r, np.hypot(exact[:, 0], exact[:, 1]), atol=1e-12)
+        inside = pairs.r < 1.0
+        assert as_set(np.column_stack([pairs.i[inside], pairs.j[inside]])) == as_set(pairs_brute(stt.x, box, 1.0))
+        step = drift * skin + shear * skin * (stt.x[:, 1] - 5.0) / 5.0
+        stt.x[:, 0] += step
+        stt.x += rng.normal(scale=noise * skin, size=stt.x.shape)
+        stt.x[:, 1] = np.clip(stt.x[:, 1], 0.0, 10.0)
+        box.wrap(stt.x)
+
+
+def test_uniform_drift_does_not_rebuild():
+    box = Box(30.0, 0.0, 10.0)
+    x = np.random.default_rng(1).random((200, 2)) * [30.0, 10.0]
+    stt = ParticleState(x=x, v=np.zeros_like(x), m=1.0, kind=0)
+    nl = NeighbourList(1.0, 0.4)
+    nl.update(stt, box)
+    moved = 0.0
+    while moved + 0.1 < nl.max_drift:
+        stt.x[:, 0] += 0.1
+        moved += 0.1
+        box.wrap(stt.x)
+        nl.update(stt, box)
+    assert nl.n_builds == 1           # the textbook rule would have rebuilt after 0.2
+    stt.x[:, 0] += 0.2
+    box.wrap(stt.x)
+    nl.update(stt, box)
+    assert nl.n_builds == 2
+
+
+@pytest.mark.parametrize("method", ["pd", "sph"])
+def test_pair_separations_stay_exact_when_a_disk_crosses_the_periodic_edge(method):
+    """Members are folded into the cell like every particle, so the edge-only periodic image
+    of the pair list stays exact while a disk's members cross x = 0 (regression: members were
+    placed unwrapped and jumped by lx when their body wrapped)."""
+    import refsim
+    from refsim.plugins import get_method
+    sc = refsim.make_scene(method=method, n_particles=1600, concentration=0.2, seed=3, steps=1)
+    sim = get_method(method).build(sc, np.random.default_rng(3))
+    b, st, box = sim.bodies, sim.state, sim.box
+    k = int(np.argmax(b.vel[:, 0]))
+    shift = box.lx - b.pos[k, 0] - 0.02 * b.vel[k, 0] * sim.dt * 5 - 1e-3
+    st.x[:, 0] += shift
+    b.pos[:, 0] += shift
+    box.wrap(st.x)
+    box.wrap(b.pos)
+    b.place(st, box)
+    sim.nlist.pairs = None
+    sim.needs_forces = True
+    x_start = b.pos[k, 0]
+    for _ in range(40):
+        sim.run(5)
+        p = sim.nlist.pairs
+        np.testing.assert_allclose(p.dr, box.displacement(st.x[p.i] - st.x[p.j]), atol=1e-12)
+        assert st.x[:, 0].min() >= 0.0 and st.x[:, 0].max() < box.lx
+    assert b.pos[k, 0] < x_start          # the disk did cross the edge
