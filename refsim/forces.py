@@ -76,15 +76,31 @@ class SplineForce(ForceModel):
 
     def magnitude(self, r: np.ndarray) -> np.ndarray:
         """Signed force magnitude along ``e_ij`` (positive = repulsive), branch free."""
-        q = self.a / r
-        q2 = q * q
-        q6 = q2 * q2 * q2
+        r = np.asarray(r, float)
+        return self.magnitude_over_r(r * r) * r
+
+    def magnitude_over_r(self, r2: np.ndarray) -> np.ndarray:
+        """``F(r) / r`` of eq. (14) from ``r^2`` alone (no square root, one division): with
+        ``u = a^2 / r^2``, ``f [(a/r)^13 - (a/r)^7] / r = (f / a) u^4 (u^3 - 1)``, times ``k(r)``
+        written in ``r^2``.  Exactly zero at and beyond the cut-off."""
+        u = np.divide(self.a * self.a, r2)
+        u2 = u * u
+        out = u2 * u                       # u^3
+        out -= 1.0
+        u2 *= u2                           # u^4
+        out *= u2
         if self.cutoff > self.b:
-            s = (r * r - self.b ** 2) / (self.cutoff ** 2 - self.b ** 2)
-            k = (1.0 - np.clip(s, 0.0, 1.0) ** 2) ** 2
+            s = np.subtract(r2, self.b * self.b, out=u)
+            s *= 1.0 / (self.cutoff ** 2 - self.b ** 2)
+            np.clip(s, 0.0, 1.0, out=s)
+            s *= s
+            np.subtract(1.0, s, out=s)
+            s *= s
+            s *= self.f / self.a
+            out *= s
         else:
-            k = (r < self.cutoff).astype(float)
-        return self.f * k * q * q6 * (q6 - 1.0)      # f k [(a/r)^13 - (a/r)^7]
+            out *= (self.f / self.a) * (r2 < self.cutoff * self.cutoff)
+        return out
 
     def potential(self, r: np.ndarray) -> np.ndarray:
         """Pair potential: integral of the force from ``r`` to the cut-off (numerical, for
@@ -104,12 +120,11 @@ class SplineForce(ForceModel):
         return out
 
     def add_forces(self, state, pairs, sel) -> float:
-        r = pairs.r[sel]
-        fm = self.magnitude(r) / r
+        fm = self.magnitude_over_r(pairs.r2[sel])
         i, j = pairs.i[sel], pairs.j[sel]
         accumulate_component(state.f[:, 0], i, j, pairs.dx[sel] * fm)
         accumulate_component(state.f[:, 1], i, j, pairs.dy[sel] * fm)
-        return float(self.potential(r).sum()) if self.compute_energy else 0.0
+        return float(self.potential(pairs.r[sel]).sum()) if self.compute_energy else 0.0
 
 
 def spline_forces_plain(x, a, f, cutoff, box):

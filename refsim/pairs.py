@@ -55,7 +55,7 @@ def pairs_kdtree(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
         raise ValueError(f"cut-off {cutoff:.4g} is more than half the periodic box; "
                          "the minimum image would be ambiguous")
     pts, size = _tree_coords(x, box, cutoff)
-    tree = cKDTree(pts, boxsize=size)
+    tree = cKDTree(pts, boxsize=size, balanced_tree=False, compact_nodes=False)  # faster build, same pairs
     p = tree.query_pairs(cutoff, output_type="ndarray")
     return p.astype(np.intp, copy=False)
 
@@ -264,7 +264,10 @@ class NeighbourList:
             return False
         d = box.displacement(x - self._x0)
         d2 = np.einsum("ij,ij->i", d, d)
-        if float(d2.max()) > self.max_drift ** 2:
+        top = float(d2.max())
+        if top <= 0.25 * self.skin ** 2:        # the textbook rule already says "still valid"
+            return False
+        if top > self.max_drift ** 2:
             return True
         d -= 0.5 * (d.max(axis=0) + d.min(axis=0))
         e2 = np.einsum("ij,ij->i", d, d)

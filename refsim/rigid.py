@@ -70,10 +70,18 @@ class RigidBodies:
         return len(self.pos)
 
     def arms(self) -> np.ndarray:
-        """Lab-frame member offsets r_k - r_i (rotated by the body angle)."""
+        """Lab-frame member offsets r_k - r_i (rotated by the body angle); reused while the
+        angles are unchanged (a step asks for them five times, the angles change once)."""
+        cached = self.__dict__.get("_arms")
+        if cached is not None and np.array_equal(cached[0], self.angle):
+            return cached[1]
         c, s = np.cos(self.angle)[self.owner], np.sin(self.angle)[self.owner]
         ox, oy = self.offsets[:, 0], self.offsets[:, 1]
-        return np.column_stack([c * ox - s * oy, s * ox + c * oy])
+        arm = np.empty((len(ox), 2))
+        np.subtract(c * ox, s * oy, out=arm[:, 0])
+        np.add(s * ox, c * oy, out=arm[:, 1])
+        self.__dict__["_arms"] = (self.angle.copy(), arm)
+        return arm
 
     def force_torque(self, f: np.ndarray):
         """Body force and torque of eq. (15) from the forces on the members.

@@ -89,6 +89,16 @@ WALL_VELOCITIES = ("mirror", "zero")
 MEMBERS = ("none", "density", "boundary")
 
 
+#: pairs per block of the pair arithmetic: 32768 doubles = 256 kB per temporary, so the dozen
+#: temporaries of the force pass stay in a 4 MB L2 cache (at N <= 3e3 every pass is one block)
+CHUNK = 32768
+
+
+def _chunks(m: int):
+    """Slices covering ``range(m)`` in blocks of :data:`CHUNK`."""
+    return [slice(k, min(k + CHUNK, m)) for k in range(0, m, CHUNK)] or [slice(0, 0)]
+
+
 def _as_slice(idx: np.ndarray, n: int):
     """A contiguous index array as a slice (views instead of gathers)."""
     if len(idx) == 0:
@@ -234,6 +244,12 @@ class SPHForce(ForceModel):
                  fw_in_force=_as_slice(fbf, len(fki)),
                  fw_in_force_fluid=np.where(fki[fbf] == FLUID, i[force][fbf], j[force][fbf]),
                  wall_all=boundary, walls_only=np.nonzero(kind == WALL)[0])
+        # partners of the shear factor of each force pair: (i, j), or (fluid, fluid) for a
+        # fluid-boundary pair (lambda_ij = lambda_f there)
+        li, lj = c["fi"].copy(), c["fj"].copy()
+        li[c["fw_in_force"]] = c["fw_in_force_fluid"]
+        lj[c["fw_in_force"]] = c["fw_in_force_fluid"]
+        c.update(li=li, lj=lj)
         self._cache = c
         return c
 
@@ -300,7 +316,7 @@ class SPHForce(ForceModel):
                 v[bnd, 1] += om[bnd] * ox
         return v
 
-    def shear_factors(self, state, c, rho, r, dx, dy, dwr):
+    def shear_factors(self, state, c, rho, dx, dy, G):
         """Local shear-viscosity factor of the viscous term, ``lambda_i`` (``shear_correction``).
 
         For a flow ``v_x(y)`` the viscous acceleration of (17), (19) at particle i is
@@ -314,11 +330,14 @@ class SPHForce(ForceModel):
         ``(lambda_i + lambda_j) / 2`` (by ``lambda_f`` for a fluid-wall pair) makes the shear
         viscosity across the channel the prescribed ``nu`` whatever the particle arrangement;
         the pair term stays symmetric, so momentum is still conserved exactly.
+
+        ``G`` is ``psi'(r) / (r (r^2 + eps a^2))`` of the pairs (shared with the force pass).
         """
         n = state.n
-        g = dx * dx * dy * dy * dwr / (r * r + self.eps_a2)
-        lam = np.zeros(n)
-        lam += np.bincount(c["i"], g, n)
+        g = dx * dy
+        g *= g
+        g *= G
+        lam = np.bincount(c["i"], g, n)
         lam += np.bincount(c["j"], g, n)
         lam *= -4.0 * self.m / rho
         np.maximum(lam, 0.25, out=lam)
@@ -328,44 +347,101 @@ class SPHForce(ForceModel):
     def add_forces(self, state, pairs, sel) -> float:
         """Density pass, boundary values, then the force pass of (17)-(20) on the same pairs.
 
-        Adds to ``state.f`` and returns the core-potential energy (20) (the SPH internal
-        energy of the equation of state is not tracked).
+        One kernel evaluation serves both passes: ``psi`` for the density (17) and
+        ``G = psi'(r) / (r (r^2 + eps a^2))``, which carries the whole geometry of the viscous
+        term (19) and of the shear factors; the pressure part uses ``psi'(r) / r``.  The pair
+        arithmetic runs in blocks of :data:`CHUNK` pairs so that its temporaries stay in cache
+        (:func:`sph_forces_plain` is the readable reference, tested equal).  Adds to
+        ``state.f`` and returns the core-potential energy (20) (the SPH internal energy of the
+        equation of state is not tracked).
         """
         c = self._pair_cache(state, pairs, sel)
-        h = self.h
-        r = pairs.r[sel]
-        w, dwr = lucy_with_gradient(r, h)
+        n, h = state.n, self.h
+        r2 = pairs.r2[sel]
+        m_pairs = len(r2)
+        # pass 1: kernel values psi, psi'/r and G of every density pair
+        w, dwr, G = np.empty(m_pairs), np.empty(m_pairs), np.empty(m_pairs)
+        cn = lucy_norm(h)
+        for s in _chunks(m_pairs):
+            om = np.sqrt(r2[s])
+            om *= 1.0 / h
+            np.minimum(om, 1.0, out=om)
+            np.subtract(1.0, om, out=om)          # 1 - r/h
+            om2 = om * om
+            t = np.multiply(om, -3.0 * cn, out=w[s])
+            t += 4.0 * cn
+            t *= om2
+            t *= om                               # psi = c (1 + 3q)(1 - q)^3 = c (4 - 3 om) om^3
+            d = np.multiply(om2, -12.0 * cn / (h * h), out=dwr[s])
+            g = np.add(r2[s], self.eps_a2, out=G[s])
+            np.divide(d, g, out=g)
         rho, _ = self.densities(state, pairs, sel, w)
         p = self.pressure(rho)
         dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
         v = self.wall_values(state, c, rho, p, w, dx_all, dy_all)
         self.rho, self.p = rho, p
-        # force pass on the fluid-fluid and fluid-wall pairs, reusing r, psi'/r and the geometry
+        lam = self.shear_factors(state, c, rho, dx_all, dy_all, G) if self.shear_correction else None
+        # pass 2: force on the fluid-fluid and fluid-boundary pairs (a prefix of the density pairs)
         fs = c["force"]
         i, j = c["fi"], c["fj"]
-        rf, dx, dy, dwf = r[fs], dx_all[fs], dy_all[fs], dwr[fs]
-        inv_r2 = 1.0 / (rho * rho)
-        P = (p * inv_r2)[i] + (p * inv_r2)[j]
-        vx, vy = v[:, 0], v[:, 1]
-        vr = (vx[i] - vx[j]) * dx + (vy[i] - vy[j]) * dy
-        S = (-16.0 * self.nu) * vr / ((rho[i] + rho[j]) * (rf * rf + self.eps_a2))
-        if self.shear_correction:
-            lam = self.shear_factors(state, c, rho, r, dx_all, dy_all, dwr)
-            lam_pair = 0.5 * (lam[i] + lam[j])
-            lam_pair[c["fw_in_force"]] = lam[c["fw_in_force_fluid"]]
-            S /= lam_pair
-        coef = (-self.m * self.m) * (P + S) * dwf
+        dx, dy, Gf, dwf, r2f = dx_all[fs], dy_all[fs], G[fs], dwr[fs], r2[fs]
+        vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+        pr = p / (rho * rho)
+        ff = c["ff"]
+        core_in_loop = bool(self.f_core) and isinstance(ff, slice) and ff.start == 0
+        n_core = ff.stop if core_in_loop else 0
+        ac = self.a_core
         pe = 0.0
-        if self.f_core:
-            ac = self.a_core
-            k = c["ff"]
-            s = np.maximum(1.0 - rf[k] * rf[k] * (1.0 / (ac * ac)), 0.0)
-            s3 = s * s * s
-            coef[k] += (2.0 * self.f_core / ac) * s3
-            pe = float(self.f_core * ac / 4.0 * np.dot(s3, s))
-        accumulate_component(state.f[:, 0], i, j, dx * coef)
-        accumulate_component(state.f[:, 1], i, j, dy * coef)
-        return pe
+        fx, fy = np.empty(len(i)), np.empty(len(i))
+        for s in _chunks(len(i)):
+            ii, jj = i[s], j[s]
+            # viscous part: -16 nu (v_ij . r_ij) G / (rho_i + rho_j) [/ lambda_ij]
+            vr = vx[ii]
+            vr -= vx[jj]
+            vr *= dx[s]
+            t = vy[ii]
+            t -= vy[jj]
+            t *= dy[s]
+            vr += t
+            den = rho[ii]
+            den += rho[jj]
+            if lam is not None:
+                lp = lam[c["li"][s]]
+                lp += lam[c["lj"][s]]
+                lp *= 0.5
+                den *= lp
+            vr *= Gf[s]
+            vr /= den
+            vr *= -16.0 * self.nu
+            # pressure part (p_i / rho_i^2 + p_j / rho_j^2) psi'/r
+            coef = pr[ii]
+            coef += pr[jj]
+            coef *= dwf[s]
+            coef += vr
+            coef *= -self.m * self.m
+            if s.start < n_core:
+                k = slice(0, min(s.stop, n_core) - s.start)
+                q = np.multiply(r2f[s][k], -1.0 / (ac * ac))
+                q += 1.0
+                np.maximum(q, 0.0, out=q)
+                q3 = q * q
+                q3 *= q
+                pe += float(np.dot(q3, q))
+                q3 *= 2.0 * self.f_core / ac
+                coef[k] += q3
+            np.multiply(dx[s], coef, out=fx[s])
+            np.multiply(dy[s], coef, out=fy[s])
+        if self.f_core and not core_in_loop:
+            # the fluid-fluid pairs are not a prefix (unusual ordering): core pass on its own
+            q = np.maximum(1.0 - r2f[ff] * (1.0 / (ac * ac)), 0.0)
+            q3 = q * q * q
+            pe = float(np.dot(q3, q))
+            q3 *= 2.0 * self.f_core / ac
+            fx[ff] += dx[ff] * q3
+            fy[ff] += dy[ff] * q3
+        accumulate_component(state.f[:, 0], i, j, fx)
+        accumulate_component(state.f[:, 1], i, j, fy)
+        return self.f_core * ac / 4.0 * pe
 
     # ------------------------------------------------------------------ diagnostics
     def fluid_pressure(self, state) -> float:
