@@ -338,6 +338,9 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
 def _run_all(ex, todo, out, total, progress, say) -> list:
     """Submit ``todo`` to the executor, save/report each run as it finishes; return the failures."""
     t0, done, failed = time.monotonic(), total - len(todo), []
+    # longest first (largest N, runs with proppant before c = 0), so the workers finish together;
+    # results are read back in plan order, so the order of submission changes no number
+    todo = sorted(todo, key=lambda t: (-t[1]["n_particles"], t[1]["concentration"] <= 0))
     futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k)): (k, kw) for k, kw in todo}
     pending = set(futures)
     while pending:
