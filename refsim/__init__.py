@@ -48,7 +48,8 @@ def make_scene(scene=None, **fields) -> Scene:
     return sc
 
 
-def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite=False, **fields) -> Result:
+def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite=False, plan=False,
+        **fields) -> Result:
     """Run a channel scene and return its :class:`Result` (also saved to ``out`` if given).
 
     Parameters
@@ -63,9 +64,16 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         Checkpoint every K steps (default: every 60 s when ``out`` is given).
     overwrite : bool
         Allow ``out`` to hold a result of a different scene.
+    plan : bool
+        Plan the run from ``rtol`` (:func:`refsim.plan.plan_run`): choose N (unless given), the
+        time step and the averaging window (``max_time``) so that mu_eff reaches the relative
+        standard error ``rtol`` at the least predicted cost; an rtol out of reach raises
+        :class:`SceneError` before any work.  Ignored for runs of fixed ``steps`` or ``time``.
     """
     from .plugins import get_method
-    from .runner import run_simulation
+    if plan:
+        from .plan import plan_fields
+        _, fields = plan_fields(scene, **fields)
     sc = make_scene(scene, **fields)
     if out is not None:
         from .cli import check_out_folder

@@ -9,6 +9,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import json
+import math
 import multiprocessing as mp
 import resource
 import sys
@@ -74,62 +75,216 @@ def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), s
     return rows
 
 
-def work_precision(quick: bool = True, out=None, progress=None) -> list[dict]:
-    """Speed against error for the SPH channel at c = 0 (error of mu_eff against the prescribed
-    viscosity and RMS profile error against (9)), over N and the time-step factor.
+def _steady_numbers(run):
+    """Steady-state estimate of ``run`` now: (mean v_av, blocking SE, slow-mode floor, start time, window)."""
+    est, start = run.steady_estimate()
+    t, _ = run.com.arrays()
+    if est is None or not len(t):
+        return None
+    floor = run.slow_mode_floor(start)
+    return float(est.mean), float(est.stderr), float(floor), float(t[start]), float(t[-1] - t[start])
 
-    Each row: method, n_particles, dt, cpu_seconds, mu_rel_error, profile_rms_error,
-    mu_eff_stderr_rel.
+
+def stderr_curve(method: str, concentration: float, n_particles: int, seed: int = 1,
+                 length_tau: float = 4.0, checkpoints: int = 12) -> list[dict]:
+    """One run of ``length_tau`` relaxation times; the steady-state estimate of v_av (hence of
+    mu_eff, eq. (12)) evaluated at ``checkpoints`` geometrically spaced times from the method's
+    ``min_time`` on.  Each row is what the run would report had it stopped there: the relative
+    standard error (blocking, bounded below by the slow-mode floor, as the stopping rule uses it)
+    against the CPU seconds spent so far (build included).
     """
     import refsim
-    from refsim import theory
-    sizes = (900, 1600) if quick else (900, 2500, 10000, 40000)
-    factors = (None,) if quick else (None, 0.02)
+    from refsim.plugins import get_method
+    from refsim.runner import start_run
+    c0 = time.process_time()
+    sc = refsim.make_scene(method=method, concentration=concentration, n_particles=n_particles, seed=seed,
+                           until_steady=True)
+    run = start_run(get_method(sc.method), sc)
+    sim, info = run.sim, run.sim.info
+    tau = float(info["relaxation_time"])
+    t_first = max(float(info.get("min_time", 0.0)), 0.25 * tau)
+    t_end = max(length_tau * tau, 1.5 * t_first)
+    targets = np.geomspace(t_first, t_end, checkpoints)
+    build_cpu = time.process_time() - c0
+    w, f_p = info["channel_width"], info["f_p"]
     rows = []
-    for n in sizes:
-        for fac in factors:
-            t0 = time.process_time()
-            r = refsim.run(method="sph", concentration=0.0, n_particles=n, seed=0, dt_factor=fac,
-                           until_steady=True, rtol=0.01 if quick else 0.003)
-            cpu = time.process_time() - t0
-            nu = r.parameters.get("nu")
-            rho = r.parameters.get("rho0", 1.0)
-            y = np.asarray(r.profile["y"]) - 0.5 * r.channel_width
-            v = np.asarray(r.profile["v"])
-            exact = theory.poiseuille_profile(y, r.channel_width, r.f_p, nu * rho, 1.0)
-            rows.append({"method": "sph", "n_particles": r.n_particles, "dt": r.dt,
-                         "dt_factor": fac if fac is not None else "auto", "cpu_seconds": cpu,
-                         "mu_rel_error": r.mu_eff / (nu * rho) - 1.0,
-                         "mu_eff_stderr_rel": r.mu_eff_stderr / r.mu_eff,
-                         "profile_rms_error": float(np.sqrt(np.mean((v - exact) ** 2)) / exact.max())})
-            if progress:
-                progress(rows[-1])
+    for tt in targets:
+        n = int(math.ceil(tt / sim.dt)) - sim.step_count
+        if n > 0:
+            sim.run(n)
+        got = _steady_numbers(run)
+        if got is None:
+            continue
+        mean, blk, floor, t_from, window = got
+        se = max(blk, floor)
+        rows.append({"study": "stderr", "method": method, "concentration": float(info["concentration"]),
+                     "n_particles": int(sc.n_particles), "n_total": int(sim.state.n), "seed": seed,
+                     "dt": float(sim.dt), "tau": tau, "min_time": float(info.get("min_time", 0.0)),
+                     "time": float(sim.time), "cpu_seconds": time.process_time() - c0, "build_cpu_seconds": build_cpu,
+                     "steady_from_time": t_from, "window_time": window,
+                     "mu_eff": f_p * w * w / (12.0 * mean), "mu_eff_stderr_rel": se / abs(mean),
+                     "blocking_stderr_rel": blk / abs(mean), "floor_stderr_rel": floor / abs(mean)})
+    return rows
+
+
+#: (method, concentration, N, run length in relaxation times) of the standard-error curves
+WP_QUICK = (("pd", 0.0, 900, 3.0), ("pd", 0.0, 1600, 3.0), ("pd", 0.15, 1024, 4.5), ("pd", 0.15, 1600, 4.5),
+            ("sph", 0.15, 900, 4.5), ("sph", 0.15, 1600, 4.5))
+WP_FULL = (("pd", 0.0, 900, 4.0), ("pd", 0.0, 2500, 3.0), ("pd", 0.0, 10000, 1.2),
+           ("pd", 0.15, 1024, 6.0), ("pd", 0.15, 2500, 4.5),
+           ("sph", 0.15, 900, 6.0), ("sph", 0.15, 2500, 4.5))
+#: (method, concentration, N, length in tau, seeds) of the seed-scatter check
+SEEDS_QUICK = (("pd", 0.0, 900, 3.0, (1, 2, 3)),)
+SEEDS_FULL = (("pd", 0.0, 900, 4.0, (1, 2, 3, 4)), ("pd", 0.15, 1024, 4.5, (1, 2, 3)))
+
+
+def sph_accuracy(n_particles: int, dt_factor=None, rtol: float = 0.01) -> dict:
+    """SPH at c = 0 to steady state: error of mu_eff (12) against the prescribed viscosity and RMS
+    error of the profile against the Poiseuille profile (9), with the CPU seconds spent."""
+    import refsim
+    from refsim import theory
+    t0 = time.process_time()
+    r = refsim.run(method="sph", concentration=0.0, n_particles=n_particles, seed=0, dt_factor=dt_factor,
+                   until_steady=True, rtol=rtol)
+    cpu = time.process_time() - t0
+    nu = r.parameters.get("nu")
+    rho = r.parameters.get("rho0", 1.0)
+    y = np.asarray(r.profile["y"]) - 0.5 * r.channel_width
+    v = np.asarray(r.profile["v"])
+    exact = theory.poiseuille_profile(y, r.channel_width, r.f_p, nu * rho, 1.0)
+    return {"study": "sph_c0_accuracy", "method": "sph", "concentration": 0.0, "n_particles": r.n_particles,
+            "n_total": r.n_total, "seed": 0, "dt": r.dt, "dt_factor": dt_factor if dt_factor is not None else "auto",
+            "tau": r.parameters.get("viscous_time", ""), "time": r.time, "cpu_seconds": cpu, "steady_from_time": r.steady_from_time,
+            "window_time": r.time - r.steady_from_time, "mu_eff": r.mu_eff,
+            "mu_eff_stderr_rel": r.mu_eff_stderr / r.mu_eff, "mu_rel_error": r.mu_eff / (nu * rho) - 1.0,
+            "profile_rms_error": float(np.sqrt(np.mean((v - exact) ** 2)) / exact.max())}
+
+
+def seed_scatter(method, concentration, n_particles, length_tau, seeds) -> dict:
+    """Seed-to-seed scatter of the final mu_eff of equal runs against the standard error each run
+    reports (blocking with the slow-mode floor): a ratio near 1 means the reported error is honest."""
+    finals = [stderr_curve(method, concentration, n_particles, seed=s, length_tau=length_tau, checkpoints=2)[-1]
+              for s in seeds]
+    mu = np.array([r["mu_eff"] for r in finals])
+    se = np.array([r["mu_eff_stderr_rel"] for r in finals])
+    scatter = float(np.std(mu, ddof=1) / np.mean(mu))
+    return {"study": "seed_scatter", "method": method, "concentration": finals[0]["concentration"],
+            "n_particles": n_particles, "n_total": finals[0]["n_total"], "seed": "+".join(map(str, seeds)),
+            "dt": finals[0]["dt"], "tau": finals[0]["tau"], "time": finals[0]["time"],
+            "cpu_seconds": float(np.mean([r["cpu_seconds"] for r in finals])),
+            "window_time": float(np.mean([r["window_time"] for r in finals])), "mu_eff": float(np.mean(mu)),
+            "mu_eff_stderr_rel": float(np.mean(se)), "seed_scatter_rel": scatter,
+            "scatter_over_stderr": scatter / float(np.mean(se))}
+
+
+def work_precision(quick: bool = True, out=None, progress=None) -> list[dict]:
+    """Speed against error.
+
+    * SPH at c = 0 (``study = sph_c0_accuracy``): error of mu_eff (12) against the prescribed
+      viscosity and RMS profile error against (9), against CPU seconds, over N and the
+      time-step factor (runs to steady state).
+    * PD at c = 0 and PD and SPH at c = 0.15 (``study = stderr``): one run per (method, c, N)
+      gives the whole curve of the relative standard error of mu_eff against CPU seconds
+      (:func:`stderr_curve`); with the c = 0 run at the same N, also mu_rel = mu_eff(c) / mu_eff(0)
+      and its relative standard error sqrt(r_c^2 + r_0^2).
+    * ``study = seed_scatter``: the scatter of mu_eff over seeds against the reported error.
+
+    Every number is measured (``time.process_time`` of this process).  Rows share one set of
+    columns (empty where a column does not apply); see docs/work-precision.md.
+    """
+    rows = []
+
+    def keep(r):
+        rows.append(r)
+        if progress:
+            progress(r)
+    acc = ((900, None), (1600, None)) if quick else ((900, None), (2500, None), (900, 0.02), (2500, 0.02))
+    for n, fac in acc:
+        keep(sph_accuracy(n, fac, rtol=0.01 if quick else 0.003))
+    for m, c, n, length in (WP_QUICK if quick else WP_FULL):
+        for r in stderr_curve(m, c, n, seed=1, length_tau=length):
+            keep(r)
+    for m, c, n, length, seeds in (SEEDS_QUICK if quick else SEEDS_FULL):
+        keep(seed_scatter(m, c, n, length, seeds))
+    # mu_rel at c = 0.15 where a c = 0 run of the same method and N exists (its final estimate)
+    ref = {}
+    for r in rows:
+        if r["concentration"] == 0.0 and r.get("study") in ("stderr", "sph_c0_accuracy") and \
+                r.get("dt_factor", "auto") == "auto":
+            ref[(r["method"], r["n_particles"])] = r       # the last (longest) one wins
+    for r in rows:
+        z = ref.get((r["method"], r["n_particles"]))
+        if r["study"] == "stderr" and r["concentration"] > 0 and z is not None:
+            r["mu_rel"] = r["mu_eff"] / z["mu_eff"]
+            r["mu_rel_stderr_rel"] = float(np.hypot(r["mu_eff_stderr_rel"], z["mu_eff_stderr_rel"]))
     if out is not None:
         _write_wp(rows, Path(out))
     return rows
+
+
+WP_COLUMNS = ("study", "method", "concentration", "n_particles", "n_total", "seed", "dt", "dt_factor", "tau",
+              "min_time", "time", "cpu_seconds", "build_cpu_seconds", "steady_from_time", "window_time",
+              "mu_eff", "mu_eff_stderr_rel", "blocking_stderr_rel", "floor_stderr_rel", "mu_rel",
+              "mu_rel_stderr_rel", "mu_rel_error", "profile_rms_error", "seed_scatter_rel", "scatter_over_stderr")
 
 
 def _write_wp(rows, out: Path):
     from .storage import atomic_write_bytes
     import io
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w = csv.DictWriter(buf, fieldnames=list(WP_COLUMNS), restval="")
     w.writeheader()
-    w.writerows(rows)
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     atomic_write_bytes(out / "work_precision.csv", buf.getvalue().encode())
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5, 4))
-    cpu = [r["cpu_seconds"] for r in rows]
-    ax.loglog(cpu, [abs(r["mu_rel_error"]) + 1e-6 for r in rows], "o-", label="|mu_eff / mu - 1|")
-    ax.loglog(cpu, [r["profile_rms_error"] for r in rows], "s-", label="RMS profile error / v_max")
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.6))
+    curves = {}
     for r in rows:
-        ax.annotate(f"N={r['n_particles']}", (r["cpu_seconds"], r["profile_rms_error"]), fontsize=7)
-    ax.set_xlabel("CPU seconds")
-    ax.set_ylabel("relative error")
-    ax.set_title("SPH, c = 0: speed against error")
-    ax.legend(fontsize=8)
+        if r["study"] == "stderr":
+            curves.setdefault((r["method"], r["concentration"], r["n_particles"]), []).append(r)
+    colors = {("pd", False): "tab:blue", ("pd", True): "tab:red", ("sph", True): "tab:green"}
+    styles = ["-", "--", ":", "-."]
+    seen = {}
+    for (m, c, n), cur in sorted(curves.items()):
+        key = (m, c > 0)
+        k = seen.setdefault(key, [])
+        ls = styles[len(k) % len(styles)]
+        k.append(n)
+        x = [r["cpu_seconds"] for r in cur]
+        y = [r["mu_eff_stderr_rel"] for r in cur]
+        ax.loglog(x, y, ls, marker="o", ms=3, color=colors.get(key, "k"), label=f"{m.upper()} c = {c:.2f}, N = {n}")
+        ax.annotate(f"N={n}", (x[-1], y[-1]), fontsize=7, xytext=(3, 0), textcoords="offset points")
+    for r in rows:
+        if r["study"] == "seed_scatter":
+            ax.loglog([r["cpu_seconds"]], [r["seed_scatter_rel"]], "*", ms=11, color="k")
+            ax.annotate(f"seed scatter {r['method'].upper()} c={r['concentration']:.2f} N={r['n_particles']}",
+                        (r["cpu_seconds"], r["seed_scatter_rel"]), fontsize=7, xytext=(4, 4),
+                        textcoords="offset points")
+    ax.set_xlabel("CPU seconds (one core)")
+    ax.set_ylabel("relative standard error of mu_eff")
+    ax.set_title("standard error of mu_eff against CPU time\n(one run per line, estimate at checkpoints; "
+                 "* = scatter over seeds)", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    acc = [r for r in rows if r["study"] == "sph_c0_accuracy"]
+    for fac, mk in (("auto", "o"), (0.02, "s")):
+        sel = sorted((r for r in acc if r["dt_factor"] == fac), key=lambda r: r["cpu_seconds"])
+        if not sel:
+            continue
+        x = [r["cpu_seconds"] for r in sel]
+        lab = "default dt" if fac == "auto" else f"dt = {fac} t*"
+        bx.loglog(x, [abs(r["mu_rel_error"]) + 1e-6 for r in sel], mk + "-", label=f"|mu_eff / mu - 1|, {lab}")
+        bx.loglog(x, [r["profile_rms_error"] for r in sel], mk + "--", label=f"RMS profile error / v_max, {lab}")
+        for r in sel:
+            bx.annotate(f"N={r['n_particles']}", (r["cpu_seconds"], r["profile_rms_error"]), fontsize=7)
+    bx.set_xlabel("CPU seconds (one core)")
+    bx.set_ylabel("relative error")
+    bx.set_title("SPH, c = 0: error against (9) and the prescribed viscosity", fontsize=9)
+    bx.grid(True, which="both", alpha=0.3)
+    bx.legend(fontsize=7)
     fig.tight_layout()
     tmp = out / ".work_precision.png"
     fig.savefig(tmp, dpi=120)
@@ -180,5 +335,5 @@ def cmd_bench(a) -> int:
         Path(a.out).mkdir(parents=True, exist_ok=True)
         wp = work_precision(quick=a.quick, out=a.out,
                             progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
-        print(f"work-precision: {len(wp)} runs -> {Path(a.out) / 'work_precision.png'}")
+        print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")
     return 0

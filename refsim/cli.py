@@ -76,7 +76,8 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
     g.add_argument("--time", type=float, help=f"simulated time of {what}")
     g.add_argument("--until-steady", action="store_true", default=None, dest="until_steady",
                    help=f"stop {what} at steady state with relative standard error --rtol (the default)")
-    p.add_argument("--rtol", type=float, help="asked relative standard error of v_av (default 0.03)")
+    p.add_argument("--rtol", type=float, help="asked relative standard error of v_av (default 0.03); "
+                   "`refsim run --rtol R` also plans N, dt and the window from it")
     p.add_argument("--max-time", type=float, dest="max_time", help=f"cap on simulated time of {what}")
     p.add_argument("--init", choices=list(INITS), help="start profile")
     p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
@@ -85,7 +86,11 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
 def _add_run(sub):
     p = sub.add_parser("run", help="run one channel scene", description=(
         "Run one channel scene (section 4) and write DIR/result.json and DIR/arrays.npz. "
-        "Without --steps/--time the run stops at steady state once v_av is known to --rtol."))
+        "Without --steps/--time the run stops at steady state once v_av is known to --rtol. "
+        "Given --rtol R (and no --steps/--time), the run is planned first: N (unless --particles), the time "
+        "step and the averaging window are chosen from the measured work-precision data and the scaling "
+        "laws (21)-(28) so that mu_eff reaches relative standard error R at the least cost, and the plan "
+        "is printed; an R out of reach is refused before any work."))
     p.add_argument("scene", nargs="?", help="scene TOML file (fields as in refsim.Scene); flags override it")
     p.add_argument("--method", help="method name (see `refsim methods`); default pd")
     p.add_argument("--concentration", type=float, help="proppant area fraction c of eq. (29), 0..0.5")
@@ -114,6 +119,11 @@ def cmd_run(a) -> int:
         fields = {k: getattr(a, k) for k in ("method", "concentration", "n_particles", "seed", "steps", "time",
                                              "until_steady", "rtol", "max_time", "init", "profile_every",
                                              "body_force", "dt", "dt_factor")}
+        if a.rtol is not None and a.steps is None and a.time is None:
+            from .plan import describe, plan_fields
+            plan, fields = plan_fields(a.scene, **fields)
+            if plan is not None:
+                print(describe(plan), flush=True)
         res = refsim.run(a.scene, out=a.out, progress=progress, checkpoint_every=a.checkpoint_every,
                          overwrite=a.overwrite, **fields)
         out = a.out
