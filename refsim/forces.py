@@ -12,6 +12,18 @@ from .interfaces import ForceModel
 from .state import FLUID, PROPPANT, WALL
 
 
+#: pairs per block of the pair arithmetic: 32768 doubles = 256 kB per temporary, so a force pass's
+#: dozen temporaries stay in a 4 MB L2 cache.  Measured at N = 4e4, c = 0.15: the SPH force pass
+#: (355 000 pairs) 14.5 ms per evaluation against 31 ms as whole arrays (8192: 15.5, 65536: 20 ms);
+#: the spline force (351 000 pairs) 3.8 ms against 4.8 ms.  At N <= 3e3 every pass is one block.
+CHUNK = 32768
+
+
+def chunks(m: int):
+    """Slices covering ``range(m)`` in blocks of :data:`CHUNK` (at least one, possibly empty)."""
+    return [slice(k, min(k + CHUNK, m)) for k in range(0, m, CHUNK)] or [slice(0, 0)]
+
+
 def accumulate(f: np.ndarray, i: np.ndarray, j: np.ndarray, fij: np.ndarray) -> None:
     """Add pair forces ``fij`` (force on ``i`` due to ``j``) to ``f[i]`` and subtract from ``f[j]``.
 
@@ -120,10 +132,15 @@ class SplineForce(ForceModel):
         return out
 
     def add_forces(self, state, pairs, sel) -> float:
-        fm = self.magnitude_over_r(pairs.r2[sel])
+        r2, dx, dy = pairs.r2[sel], pairs.dx[sel], pairs.dy[sel]
+        fx, fy = np.empty(len(r2)), np.empty(len(r2))
+        for s in chunks(len(r2)):          # cache-sized blocks (see CHUNK)
+            fm = self.magnitude_over_r(r2[s])
+            np.multiply(dx[s], fm, out=fx[s])
+            np.multiply(dy[s], fm, out=fy[s])
         i, j = pairs.i[sel], pairs.j[sel]
-        accumulate_component(state.f[:, 0], i, j, pairs.dx[sel] * fm)
-        accumulate_component(state.f[:, 1], i, j, pairs.dy[sel] * fm)
+        accumulate_component(state.f[:, 0], i, j, fx)
+        accumulate_component(state.f[:, 1], i, j, fy)
         return float(self.potential(pairs.r[sel]).sum()) if self.compute_energy else 0.0
 
 

@@ -116,8 +116,12 @@ def test_validate_rejects_unstable_time_step_and_tiny_disks():
 
 
 # --------------------------------------------------------------------------- force kernel
+@pytest.mark.parametrize("chunk", [32768, 37])
 @pytest.mark.parametrize("periodic", [True, False])
-def test_fast_force_equals_plain_loop(periodic):
+def test_fast_force_equals_plain_loop(periodic, chunk, monkeypatch):
+    # chunk = 37: the pair arithmetic in many cache blocks (refsim.forces.CHUNK) gives the same forces
+    import refsim.forces
+    monkeypatch.setattr(refsim.forces, "CHUNK", chunk)
     if periodic:
         sim = build_periodic(144, np.random.default_rng(4))
     else:

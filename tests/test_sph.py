@@ -126,11 +126,15 @@ OPTIONS = [dict(), dict(shear_correction=True), dict(members="boundary", shear_c
            dict(wall_pressure="summed", members="boundary")]
 
 
+@pytest.mark.parametrize("chunk", [32768, 41])
 @pytest.mark.parametrize("periodic", [False, True])
 @pytest.mark.parametrize("opts", OPTIONS, ids=[",".join(f"{k}={v}" for k, v in o.items()) or "default"
                                               for o in OPTIONS])
-def test_fast_sph_equals_the_plain_loops(opts, periodic):
-    # vectorized SPHForce == readable O(N^2) loops, forces and densities to 1e-12 relative
+def test_fast_sph_equals_the_plain_loops(opts, periodic, chunk, monkeypatch):
+    # vectorized SPHForce == readable O(N^2) loops, forces and densities to 1e-12 relative, with the
+    # pair arithmetic in one block and in many (refsim.forces.CHUNK = 41)
+    import refsim.forces
+    monkeypatch.setattr(refsim.forces, "CHUNK", chunk)
     ch, par = small_channel(periodic=periodic)
     s = ch.state
     kw = sph_kwargs(par, **opts)

@@ -78,7 +78,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refsim.forces import accumulate_component
+from refsim.forces import accumulate_component, chunks
 from refsim.interfaces import ForceModel
 from refsim.state import FLUID, PROPPANT, WALL
 
@@ -87,16 +87,6 @@ from .kernel import lucy, lucy_norm, lucy_with_gradient
 WALL_PRESSURES = ("extrapolate", "rho0", "summed")
 WALL_VELOCITIES = ("mirror", "zero")
 MEMBERS = ("none", "density", "boundary")
-
-
-#: pairs per block of the pair arithmetic: 32768 doubles = 256 kB per temporary, so the dozen
-#: temporaries of the force pass stay in a 4 MB L2 cache (at N <= 3e3 every pass is one block)
-CHUNK = 32768
-
-
-def _chunks(m: int):
-    """Slices covering ``range(m)`` in blocks of :data:`CHUNK`."""
-    return [slice(k, min(k + CHUNK, m)) for k in range(0, m, CHUNK)] or [slice(0, 0)]
 
 
 def _as_slice(idx: np.ndarray, n: int):
@@ -350,7 +340,7 @@ class SPHForce(ForceModel):
         One kernel evaluation serves both passes: ``psi`` for the density (17) and
         ``G = psi'(r) / (r (r^2 + eps a^2))``, which carries the whole geometry of the viscous
         term (19) and of the shear factors; the pressure part uses ``psi'(r) / r``.  The pair
-        arithmetic runs in blocks of :data:`CHUNK` pairs so that its temporaries stay in cache
+        arithmetic runs in blocks of :data:`refsim.forces.CHUNK` pairs so that its temporaries stay in cache
         (:func:`sph_forces_plain` is the readable reference, tested equal).  Adds to
         ``state.f`` and returns the core-potential energy (20) (the SPH internal energy of the
         equation of state is not tracked).
@@ -362,7 +352,7 @@ class SPHForce(ForceModel):
         # pass 1: kernel values psi, psi'/r and G of every density pair
         w, dwr, G = np.empty(m_pairs), np.empty(m_pairs), np.empty(m_pairs)
         cn = lucy_norm(h)
-        for s in _chunks(m_pairs):
+        for s in chunks(m_pairs):
             om = np.sqrt(r2[s])
             om *= 1.0 / h
             np.minimum(om, 1.0, out=om)
@@ -393,7 +383,7 @@ class SPHForce(ForceModel):
         ac = self.a_core
         pe = 0.0
         fx, fy = np.empty(len(i)), np.empty(len(i))
-        for s in _chunks(len(i)):
+        for s in chunks(len(i)):
             ii, jj = i[s], j[s]
             # viscous part: -16 nu (v_ij . r_ij) G / (rho_i + rho_j) [/ lambda_ij]
             vr = vx[ii]
@@ -426,7 +416,7 @@ class SPHForce(ForceModel):
                 np.maximum(q, 0.0, out=q)
                 q3 = q * q
                 q3 *= q
-                pe += float(np.dot(q3, q))
+                pe += float(np.multiply(q3, q).sum())   # not np.dot: BLAS would spawn threads
                 q3 *= 2.0 * self.f_core / ac
                 coef[k] += q3
             np.multiply(dx[s], coef, out=fx[s])
@@ -435,7 +425,7 @@ class SPHForce(ForceModel):
             # the fluid-fluid pairs are not a prefix (unusual ordering): core pass on its own
             q = np.maximum(1.0 - r2f[ff] * (1.0 / (ac * ac)), 0.0)
             q3 = q * q * q
-            pe = float(np.dot(q3, q))
+            pe = float(np.multiply(q3, q).sum())
             q3 *= 2.0 * self.f_core / ac
             fx[ff] += dx[ff] * q3
             fy[ff] += dy[ff] * q3
