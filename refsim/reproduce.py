@@ -22,12 +22,14 @@ from .storage import atomic_write_bytes
 #: Every size of ``refsim reproduce``.  Keys matching :data:`refsim.sweep.RUN_FIELDS`
 #: (rtol, max_time, steps, time, init, dt_factor) are passed to every run; None = method default.
 PRESETS = {
-    "quick": {  # fig6 should take ~10 min on a 2-core laptop (to be tuned with the methods' speeds)
+    "quick": {  # fig6 in about 10 min on a 2-core machine (README has the measured time)
         "methods": ["pd", "sph"],
         "particles": 1600,              # R = w/20 is then 2 lattice spacings
         "seeds": 5,
         "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
-        "rtol": 0.05,
+        # per-run standard error asked; the figure's error bars are the scatter over the 5 seeds,
+        # which at N = 1600 is 4-8 % for PD (the disk arrangement), so a tighter rtol buys little
+        "rtol": 0.08,
         "max_time": None,               # method default (a few relaxation times)
         "init": "poiseuille",           # the paper's start; "suspension" biases PD toward (34) (see notes)
         "fig4_concentrations": [0.15, 0.3],

@@ -25,10 +25,10 @@ class Run:
 
     The stopping rule is one of: a fixed number of steps (``scene.steps`` or
     ``scene.time / dt``), or *until steady*: the run is checked every ``check_every``
-    steps and stops once it has run at least ``min_time`` (the method's estimate of the
-    slowest relaxation), the centre-of-mass series (and, with proppant, the proppant spread)
-    has a stationary part found by MSER (:func:`refsim.analysis.detect_steady`) that starts
-    before MSER's search limit, the two halves of that part agree (:meth:`halves_agree`), and
+    steps and stops once it has run at least ``min_time`` (the method's bound on the start-up
+    transient), the centre-of-mass series after ``min_time`` (and, with proppant, the proppant
+    spread) has a stationary part found by MSER (:func:`refsim.analysis.detect_steady`) that
+    starts before MSER's search limit, the two halves of that part agree (:meth:`halves_agree`), and
     the standard error of its mean (blocking, bounded below by :meth:`slow_mode_floor`) is
     below ``rtol * |mean|``; it stops anyway at ``max_time``.
     """
@@ -71,11 +71,21 @@ class Run:
         proppant) in the proppant spread: both momentum and structure must have relaxed.
         """
         t, v = self.com.arrays()
-        if len(v) < 8:
-            return None, 0
-        rows = v if self.spread is None else np.vstack([v, np.asarray(self.spread.v[:len(v)])])
-        start = analysis.detect_steady(rows)
+        first = self.transient_index()
+        if len(v) - first < 8:
+            return None, first
+        rows = v[first:] if self.spread is None else np.vstack([v[first:], np.asarray(self.spread.v[first:len(v)])])
+        start = first + analysis.detect_steady(rows)
         return analysis.block_average(v[start:]), start
+
+    def transient_index(self) -> int:
+        """First sample at or after the method's ``min_time`` (its bound on the start-up transient;
+        adaptive runs only).  MSER searches for the steady start from there, so no part of the
+        transient the method knows of enters the average, however flat it looks under the noise."""
+        if not self.adaptive:
+            return 0
+        t, _ = self.com.arrays()
+        return int(np.searchsorted(t, self.sim.info.get("min_time", 0.0) - 1e-9 * self.sim.dt))
 
     def slow_mode_floor(self, start: int) -> float:
         """A lower bound on the standard error of the mean COM velocity from the slowest
@@ -122,8 +132,9 @@ class Run:
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 est, start = self.steady_estimate()
                 err = max(est.stderr, self.slow_mode_floor(start)) if est is not None else np.inf
-                # a start at MSER's search limit (half the series) means "not steady yet"
-                if est is not None and start < 0.45 * len(self.com.v) and \
+                # a start at MSER's search limit (half the series after min_time) means "not steady yet"
+                first = self.transient_index()
+                if est is not None and start - first < 0.45 * (len(self.com.v) - first) and \
                         err <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
                     self.stopped_because = (f"steady state with relative standard error "
                                             f"{err / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
@@ -155,7 +166,7 @@ class Run:
             mean, err = (float(v.mean()) if len(v) else float("nan")), float("nan")
         else:
             mean, err = float(est.mean), max(float(est.stderr), self.slow_mode_floor(start))
-        t_from = float(t[start]) if len(t) else 0.0
+        t_from = float(t[min(start, len(t) - 1)]) if len(t) else 0.0
         w, f_p = info["channel_width"], info["f_p"]
         mu = f_p * w ** 2 / (12.0 * mean) if mean else float("nan")
         mu_err = abs(mu) * err / abs(mean) if mean else float("nan")

@@ -57,13 +57,18 @@ def test_parameters_at_reference_and_scaling():
     p = P.pd_parameters(40_000)
     assert (p.m, p.a, p.f) == (0.09, 0.3, 0.3)
     assert p.v_s == pytest.approx(2.449, abs=1e-3) and p.t_star == pytest.approx(0.7695, abs=1e-4)
-    assert p.dt == pytest.approx(0.01 * p.t_star) and p.g0 == pytest.approx(8.6e-5)
+    # default step: the measured leap-frog limit 0.0125 t*; the paper's 0.01 t* on request
+    assert p.dt == pytest.approx(0.0125 * p.t_star) and p.g0 == pytest.approx(8.6e-5)
+    assert P.pd_parameters(40_000, dt_factor=0.01).dt == pytest.approx(0.01 * p.t_star)
     assert p.kT == pytest.approx(1.5 * p.f * p.a / 12) and p.v0 == pytest.approx(0.14 * p.v_s)
     q = P.pd_parameters(2500)  # (21)-(28): N0/N = 16
     assert (q.a, q.m, q.f, q.g0) == pytest.approx((1.2, 1.44, 1.2, 16 * 8.6e-5))
     assert q.v_s == pytest.approx(p.v_s) and q.t_star == pytest.approx(4 * p.t_star)
     assert q.m / q.a0 ** 2 == pytest.approx(p.m / p.a0 ** 2) and 50 * q.a0 == pytest.approx(200 * p.a0)
     assert q.mu == pytest.approx(4 * P.MU_REF)
+    # below N = 2500 the body force is held (a Newtonian fluid), above it follows (28)
+    assert P.pd_parameters(1600).g0 == pytest.approx(q.g0) and P.pd_parameters(900).g0 == pytest.approx(q.g0)
+    assert P.pd_parameters(10_000).g0 == pytest.approx(4 * 8.6e-5)
 
 
 def test_build_info_and_body_force_renormalisation():

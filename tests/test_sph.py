@@ -261,12 +261,13 @@ def test_c0_builds_only_what_it_needs_and_reports_info():
     assert info["min_time"] == pytest.approx(0.25 * par["viscous_time"])     # exact start at c = 0
     assert info["default_max_time"] == pytest.approx(info["min_time"] + 3 * par["viscous_time"])
     tau = par["viscous_time"]
-    from refsim.theory import fit34
-    for kw, lo in ((dict(init="rest"), 4.5), (dict(concentration=0.15), 3.5), (dict(concentration=0.15,
-                                                                                  init="suspension"), 2.6)):
-        tau_s = tau / fit34(kw.get("concentration", 0.0))   # the suspension's viscous time
+    from refsim.theory import einstein, fit34
+    # min_time = tau_s ln(A0 / 1 %): tau_s bounded by Einstein (1), A0 by fit (34) - 1 from (9)
+    for kw, lo in ((dict(init="rest"), 4.5), (dict(concentration=0.15), float(np.log(100 * (fit34(0.15) - 1)))),
+                   (dict(concentration=0.15, init="suspension"), 2.6)):
+        tau_s = tau / einstein(kw.get("concentration", 0.0))   # the suspension's viscous time (upper bound)
         t_min, t_max = SPHMethod.run_times(scene(n_particles=400, **kw), tau, "concentration" in kw)
-        assert lo * tau_s < t_min < (lo + 0.2) * tau_s and t_max == pytest.approx(t_min + 3 * tau_s)
+        assert lo * tau_s * (1 - 1e-9) < t_min < (lo + 0.2) * tau_s and t_max == pytest.approx(t_min + 3 * tau_s)
     assert np.isfinite(sim.speed_limit)
     json.dumps(par)                                             # result.json must hold it
 

@@ -188,16 +188,14 @@ class PDMethod(Method):
         g = p.g0 * ch.rho_f / ch.rho_s                                  # (33): rho_s g = rho_f g0
         thermo = StripeBerendsen(kT=p.kT, width=p.stripe, layer=p.a_cut, y_lo=0.0, y_hi=w, dt=p.dt)
         tau = relaxation_time(w, p.mu, ch.rho_f)
-        # shortest sensible run (relaxation times tau): a c = 0 start from (9) only has the ~0.3 tau
-        # warm-up from the cold v0 start (0.6 kT); from rest, or from the fluid profile at c > 0 (off
-        # by fit34(c)), the slowest mode must decay: at 1 tau the centre-of-mass velocity of c = 0.15
-        # was measured still 5 % above its plateau, at 3 tau the remaining bias is < 1 %.
-        # The "suspension" start is only as close as fit (34) is to the PD suspension, which at small
-        # R/a it is not (measured mu_rel ~ 1.1 at c = 0.25, N = 1600, against 1.95): it gets the same 3 tau.
-        if scene.init == "rest" or has_bodies:
-            min_time = 3.0 * tau
-        else:
-            min_time = (1.0 if has_bodies else 0.5) * tau
+        # shortest sensible run: 3 relaxation times tau for every start.  From rest, or from the fluid
+        # profile at c > 0 (off by mu_rel), the slowest mode must decay: at 1 tau the centre-of-mass
+        # velocity of c = 0.15 was measured still 5 % above its plateau, at 3 tau the remaining bias is
+        # < 1 %.  At c = 0 the start profile is only as good as the estimate mu_pd of (25): 0.5 tau
+        # left mu0 4.6 % high at N = 1600 (1.595 +- 0.026 against 1.525 +- 0.019 after 5 tau), which
+        # biased every mu_rel of the sweep low by as much.  The "suspension" start is only as close as
+        # fit (34) is to the PD suspension: it gets the same 3 tau.
+        min_time = 3.0 * tau
         info = dict(
             channel_width=w,
             channel_width_definition=("w = n a0: n fluid lattice rows of spacing a0, the walls' inner rows "

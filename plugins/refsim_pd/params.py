@@ -30,7 +30,18 @@ DT_OVER_TSTAR = 0.01                        # (31)
 KT_OVER_D = 1.5                             # (31), D = f a / 12 the LJ well depth
 V0_OVER_VS = 0.14                           # (31) magnitude of the initial random velocities
 STRIPE_OVER_A = 5.0                         # thermostat stripe width (section 3.1)
-SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 a within 10 % at N = 2500, 10000
+SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 a within 10 % at N = 2500, 10000 and 1600
+
+#: Below this N the default body force is not scaled up further by (28): g0(N) = g0(N_NEWTONIAN).
+#: (28) keeps Re fixed, but it makes the wall shear rate in units of t* grow as N0/N, and below
+#: N ~ 2500 the PD fluid, and much more the suspension, shear-thins (the paper's premise is a
+#: Newtonian fluid and only "laminar" flow, not an exact Re).  Measured at N = 1600 (R/a = 1.96,
+#: 3-5 seeds, 1200-1500 time units): with the (28) force 2.15e-3, mu0 = 1.525 +- 0.019 and
+#: mu_rel(0.15) = 1.16 +- 0.04, mu_rel(0.3) = 1.73 +- 0.13; with half of it, mu0 = 1.70 +- 0.06,
+#: mu_rel(0.15) = 1.33 +- 0.11, mu_rel(0.3) = 2.12 +- 0.13 (power-law index (13) of the c = 0.3
+#: suspension n ~ 0.66 at the (28) force).  At equal body force (25) holds (tests/test_pd.py), so
+#: the viscosity estimate mu_pd(N) of (25) is right at the capped force too.
+N_NEWTONIAN = 2500
 
 #: Largest accepted time step, in units of t*.  Measured on a periodic PD fluid without thermostat
 #: (leap-frog, 50 t*): at the thermostat temperature kT = 1.5 D the energy error stays below
@@ -38,6 +49,12 @@ SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 
 #: 1.5 times hotter (the channel runs 10-30 % above kT, more at small N) it explodes at 0.0175 t*.
 #: The limit keeps a factor 2 to the blow-up at kT and 1.4 at 1.5 kT; the paper uses 0.01 t*.
 DT_MAX_OVER_TSTAR = 0.0125
+
+#: Default time step = DT_MAX_OVER_TSTAR t* times this safety factor (the issue of "time step from
+#: the stability limits").  Measured at N = 1600, c = 0, 1400 time units, seeds 0-2: mu = 1.680 +- 0.060
+#: (std) at the paper's 0.01 t* and 1.656 +- 0.056 at 0.0125 t* (difference -1.4 +- 2.8 %), for 25 %
+#: fewer steps.  ``dt_factor = 0.01`` gives the paper's step.
+DT_SAFETY = 1.0
 
 #: Emergent shear viscosity of the PD fluid referred to N0 by (25): mu(N) = MU_REF sqrt(N0/N).
 #: Measured at c = 0 in Poiseuille flow at N = 2500 with the paper's body force (28), eq. (12) with
@@ -118,6 +135,12 @@ class PDParameters:
         return asdict(self)
 
 
+def default_body_force(n_particles: int) -> float:
+    """Default fluid body force per unit mass: (28), ``G_REF N0 / N``, for N >= :data:`N_NEWTONIAN`,
+    and its value at N_NEWTONIAN below (a Newtonian fluid rather than the paper's Re at small N)."""
+    return G_REF * N0 / max(lattice_n(n_particles), N_NEWTONIAN)
+
+
 def t_star_of(n_particles: int) -> float:
     """t* of (26) at N lattice sites."""
     s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, lattice_n(n_particles))
@@ -133,20 +156,21 @@ def pd_parameters(n_particles: int, *, dt: float | None = None, dt_factor: float
     n_particles : int
         Scene N; the scaling uses the built lattice ``round(sqrt N)^2``.
     dt, dt_factor : float, optional
-        Time step, or time step over t* (default 0.01).
+        Time step, or time step over t* (default the stability limit 0.0125; the paper's is 0.01).
     body_force : float, optional
-        Fluid body force g0 per unit mass (default mg/f = 2.58e-5 at N0, scaled by (28)).
+        Fluid body force g0 per unit mass (default mg/f = 2.58e-5 at N0, scaled by (28) down to
+        N = :data:`N_NEWTONIAN` and held there below it, 1.376e-3).
     """
     n = lattice_n(n_particles)
     s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, n)
     a, m, f = s["a"], s["m"], s["f"]
     t_star = 2 * math.pi * math.sqrt(m * a / (6 * f))
     if dt is None:
-        dt = (DT_OVER_TSTAR if dt_factor is None else dt_factor) * t_star
+        dt = (DT_SAFETY * DT_MAX_OVER_TSTAR if dt_factor is None else dt_factor) * t_star
     D = f * a / 12
     v_s = math.sqrt(6 * f * a / m)
     return PDParameters(n=n, a=a, m=m, f=f, a0=A0_OVER_A * a, a_cut=ACUT_OVER_A * a,
                         b=(13 / 7) ** (1 / 6) * a, t_star=t_star, dt=float(dt), v_s=v_s, D=D,
                         kT=KT_OVER_D * D, v0=V0_OVER_VS * v_s,
-                        g0=s["g"] if body_force is None else float(body_force),
+                        g0=default_body_force(n) if body_force is None else float(body_force),
                         mu=mu_pd(n), stripe=STRIPE_OVER_A * a, skin=SKIN_OVER_A * a)

@@ -139,26 +139,26 @@ class SPHMethod(Method):
     def run_times(cls, scene, tau: float, proppant: bool) -> tuple[float, float]:
         """``(min_time, default_max_time)`` from the viscous time ``tau = w^2 / (pi^2 nu)``.
 
-        The slowest mode of the start-up decays as ``exp(-t / tau)``; its initial relative size
-        ``A0`` is ~1 from rest, ~2.5 c from the pure-fluid profile at concentration c (measured:
-        v_av falls by 40 % at c = 0.15) and ~c from the ``suspension`` profile, so
-        ``min_time = tau_s ln(A0 / TRANSIENT)`` with ``tau_s = tau / (mu_s / mu)`` the suspension's
-        viscous time, mu_s / mu estimated by fit (34) (e.g. 3.6 tau_s at c = 0.15 from the Poiseuille start,
-        4.6 tau from rest); from the exact profile at c = 0 there is no transient to wait for and
-        ``min_time = tau / 4``.  ``default_max_time = min_time + 3 tau`` leaves three viscous times to
-        average over (the disk arrangement keeps relaxing long after the momentum, DESIGN.md).
+        The slowest mode of the start-up decays as ``exp(-t / tau_s)``, ``tau_s = tau / (mu_s / mu)``
+        the suspension's viscous time; its initial relative size ``A0`` is ~1 from rest,
+        ``mu_s / mu - 1`` from the pure-fluid profile and ~c from the ``suspension`` profile, so
+        ``min_time = tau_s ln(A0 / TRANSIENT)``.  Both are bounded on the safe side: ``mu_s / mu``
+        by the 2D Einstein line (1) for ``tau_s`` (the measured SPH mu_rel lies above it at every c:
+        a longer wait) and by fit (34) for ``A0`` (measured at N = 1600: v_av falls from the
+        Poiseuille start by a factor 1.58 at c = 0.15 and 1.85-2.0 at c = 0.3, decay times 620-700
+        and ~500, against tau_s = 660 and 540 here).  From the exact profile at c = 0 there is no
+        transient to wait for and ``min_time = tau / 4``.  ``default_max_time = min_time + 3 tau_s``
+        leaves three viscous times to average over.
         """
         c = scene.concentration if proppant else 0.0
+        from refsim import theory
         if scene.init == "rest":
             a0 = 1.0
         elif scene.init == "suspension":
             a0 = min(1.0, c)
         else:
-            a0 = min(1.0, 2.5 * c)
-        # the slowest mode decays with the suspension's viscosity, estimated by fit (34) (or Einstein)
-        from refsim import theory
-        rel = float(theory.einstein(c) if scene.viscosity_model == "einstein" else theory.fit34(c))
-        tau_s = tau / rel
+            a0 = float(theory.fit34(c)) - 1.0
+        tau_s = _decay_time(tau, c)
         t_min = tau_s * max(0.25, math.log(a0 / cls.TRANSIENT)) if a0 > cls.TRANSIENT else 0.25 * tau
         return t_min, t_min + 3.0 * tau_s
 
@@ -253,7 +253,7 @@ class SPHMethod(Method):
                                       "mirrored wall velocities put the SPH no-slip condition there"),
             f_p=ch.rho_f * par["g0"], density=ch.rho_s, concentration=ch.concentration,
             n_proppant=ch.n_proppant, default_max_time=t_max, min_time=t_min, sample_every=1, profile_every=5,
-            relaxation_time=tau / _relative(scene, ch.concentration),
+            relaxation_time=_decay_time(tau, ch.concentration),
             y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par["a"], parameters=par_out,
             sound_speed=par["v_s"], viscosity=par["mu0"],
         )
@@ -262,7 +262,8 @@ class SPHMethod(Method):
         return sim
 
 
-def _relative(scene, c):
-    """Estimated mu_s(c)/mu_s(0) (fit (34) or Einstein) for run lengths and error floors."""
+def _decay_time(tau, c):
+    """Decay time of the suspension's slowest mode, bounded from above: ``tau / (1 + 2c)``."""
     from refsim import theory
-    return float(theory.einstein(c) if scene.viscosity_model == "einstein" else theory.fit34(c))
+    return tau / float(theory.einstein(c))
+
