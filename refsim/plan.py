@@ -22,9 +22,9 @@ scaling laws (21)-(28) of section 3.3:
   measured at each N (constant per particle-step beyond the measured range: fixed neighbours per
   particle).
 
-The run length is ``start + T`` with ``start`` the measured start of the steady part (MSER,
-scaled with tau), at least the method's ``min_time`` (no stop before it) and ``start / 0.45``
-(the runner's rule that the steady part starts in the first 45 % of the series).  The plan keeps the method's default time
+The run length is ``max(start, min_time) + max(T, tau)`` with ``start`` the measured start of the
+steady part (MSER, scaled with tau): the runner averages only after the method's transient bound
+``min_time`` and over at least one relaxation time.  The plan keeps the method's default time
 step, the largest stable one: the correlation time is physical (fixed in time units), so the
 error per CPU second is best at the largest step.  The run itself still stops by the runner's
 rule once the asked error is reached; ``max_time`` (twice the planned length) is only the cap.
@@ -291,7 +291,8 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
     # the runner's error is max(blocking B / sqrt(T), floor s sqrt(2 tau / max(T, 2 tau)))
     window = max((B / rtol) ** 2, 2.0 * tau * (sd / rtol) ** 2 if sd > rtol else 0.0)
     A = max(B, sd * math.sqrt(2.0 * tau))
-    total = max(start + window, start / 0.45, min_time)
+    # the runner averages only after min_time and over at least one relaxation time (Run.window_long_enough)
+    total = max(start, min_time) + max(window, tau)
     n_total = d["n_total"] * scale
     steps = int(math.ceil(total / step))
     cpu = build + steps * n_total / rate

@@ -28,7 +28,7 @@ class Run:
     steps and stops once it has run at least ``min_time`` (the method's bound on the start-up
     transient), the centre-of-mass series after ``min_time`` (and, with proppant, the proppant
     spread) has a stationary part found by MSER (:func:`refsim.analysis.detect_steady`) that
-    starts before MSER's search limit, the two halves of that part agree (:meth:`halves_agree`), and
+    starts before MSER's search limit and spans at least one relaxation time, the two halves of that part agree (:meth:`halves_agree`), and
     the standard error of its mean (blocking, bounded below by :meth:`slow_mode_floor`) is
     below ``rtol * |mean|``; it stops anyway at ``max_time``.
     """
@@ -101,6 +101,16 @@ class Run:
         n_eff = max(window / (2.0 * tau), 1.0)
         return float(np.std(v[start:], ddof=1) / np.sqrt(n_eff))
 
+    def window_long_enough(self, start: int) -> bool:
+        """The steady window spans at least one relaxation time ``tau`` of the slowest mode (the
+        method's ``relaxation_time``): a shorter window cannot show that mode's variance, so
+        neither blocking nor :meth:`slow_mode_floor` could bound the error honestly (measured:
+        PD windows of ~0.3 tau reported 1.6 % where the seeds scattered by 7 %; the integrated
+        autocorrelation time of the PD centre-of-mass velocity is 0.2-0.5 tau at N = 1600)."""
+        tau = self.sim.info.get("relaxation_time")
+        t, _ = self.com.arrays()
+        return not tau or (len(t) > start and float(t[-1] - t[start]) >= tau)
+
     def halves_agree(self, start: int) -> bool:
         """Geweke-style stationarity check: the block-averaged means of the two halves of the
         steady window agree within two combined standard errors, or within half of ``rtol``
@@ -135,6 +145,7 @@ class Run:
                 # a start at MSER's search limit (half the series after min_time) means "not steady yet"
                 first = self.transient_index()
                 if est is not None and start - first < 0.45 * (len(self.com.v) - first) and \
+                        self.window_long_enough(start) and \
                         err <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
                     self.stopped_because = (f"steady state with relative standard error "
                                             f"{err / abs(est.mean):.3g} <= rtol {self.scene.rtol}")

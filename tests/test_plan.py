@@ -53,12 +53,12 @@ def test_tighter_rtol_never_cheaper(case, r, k, fixed):
 
 
 def test_run_is_longer_than_start_and_window():
-    """The planned length holds the start-up (min_time / MSER start) plus the window, and leaves
-    the steady part in the first 45 % of the series as the runner requires."""
+    """The planned length holds the start-up (at least min_time: the runner averages only after
+    it) plus a window of at least one relaxation time, as the runner requires."""
     for m, c in CASES:
         p = P.plan_run(m, c, 0.02)
-        assert p.total_time >= p.start_time + p.window * (1 - 1e-12)
-        assert p.start_time <= 0.45 * p.total_time * (1 + 1e-12)
+        pred = P.predict(m, c, 0.02, p.n_particles)
+        assert p.total_time >= max(p.start_time, pred["min_time"]) + max(p.window, pred["tau"]) * (1 - 1e-12)
         assert p.max_time == pytest.approx(P.MAX_TIME_FACTOR * p.total_time)
         assert p.steps == math.ceil(p.total_time / p.dt)
 

@@ -130,3 +130,26 @@ def test_diverging_run_from_cli_is_one_line(tmp_path, capsys, monkeypatch):
         assert not (tmp_path / "o" / "result.json").exists()
     finally:
         plugins.unregister(mod)
+
+
+class ToyRelax(Toy):
+    """Toy with a declared slowest relaxation time (the method's ``relaxation_time``)."""
+    name = "toy"
+
+    def build(self, scene, rng):
+        sim = super().build(scene, rng)
+        sim.info["relaxation_time"] = 3.0
+        return sim
+
+
+def test_steady_window_starts_after_min_time_and_spans_two_relaxation_times():
+    """The average never reaches into the method's transient bound (min_time = 5) and a steady
+    stop needs a window of at least tau = 3: a shorter one cannot show the slow mode's variance."""
+    r = ToyRelax().run(scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0))
+    assert r.steady_from_time >= 5.0 - 1e-9
+    assert r.stopped_because.startswith("steady state")
+    assert r.time - r.steady_from_time >= 3.0
+    run = runner.start_run(ToyRelax(), scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0))
+    run.sim.run(int(7.5 / run.sim.dt))
+    _, start = run.steady_estimate()
+    assert not run.window_long_enough(start)          # t = 7.5: at most 2.5 time units after min_time

@@ -262,12 +262,15 @@ def test_c0_builds_only_what_it_needs_and_reports_info():
     assert info["default_max_time"] == pytest.approx(info["min_time"] + 3 * par["viscous_time"])
     tau = par["viscous_time"]
     from refsim.theory import einstein, fit34
-    # min_time = tau_s ln(A0 / 1 %): tau_s bounded by Einstein (1), A0 by fit (34) - 1 from (9)
-    for kw, lo in ((dict(init="rest"), 4.5), (dict(concentration=0.15), float(np.log(100 * (fit34(0.15) - 1)))),
-                   (dict(concentration=0.15, init="suspension"), 2.6)):
+    # min_time = tau_s ln(A0 / (rtol / 4)): tau_s bounded by Einstein (1), A0 by fit (34) - 1 from (9)
+    for kw, a0 in ((dict(init="rest"), 1.0), (dict(concentration=0.15), fit34(0.15) - 1),
+                   (dict(concentration=0.15, init="suspension"), 0.15),
+                   (dict(concentration=0.15, rtol=0.08), fit34(0.15) - 1)):
+        sc = scene(n_particles=400, **kw)
         tau_s = tau / einstein(kw.get("concentration", 0.0))   # the suspension's viscous time (upper bound)
-        t_min, t_max = SPHMethod.run_times(scene(n_particles=400, **kw), tau, "concentration" in kw)
-        assert lo * tau_s * (1 - 1e-9) < t_min < (lo + 0.2) * tau_s and t_max == pytest.approx(t_min + 3 * tau_s)
+        t_min, t_max = SPHMethod.run_times(sc, tau, "concentration" in kw)
+        assert t_min == pytest.approx(tau_s * np.log(a0 / (0.25 * sc.rtol)), rel=1e-12)
+        assert t_max == pytest.approx(t_min + 3 * tau_s)
     assert np.isfinite(sim.speed_limit)
     json.dumps(par)                                             # result.json must hold it
 

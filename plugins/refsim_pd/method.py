@@ -196,12 +196,14 @@ class PDMethod(Method):
         # biased every mu_rel of the sweep low by as much.  The "suspension" start is only as close as
         # fit (34) is to the PD suspension: it gets the same 3 tau.
         min_time = 3.0 * tau
+        # centre-of-mass samples every 4 steps (0.05 t*): the series' integrated autocorrelation time is
+        # 40-110 time units (~1000 steps) at N = 1600, so denser samples add cost and no information
         info = dict(
             channel_width=w,
             channel_width_definition=("w = n a0: n fluid lattice rows of spacing a0, the walls' inner rows "
                                       "at y = -a0/2 and w + a0/2"),
             f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
-            default_max_time=8.0 * tau, min_time=min_time, sample_every=1, profile_every=5,
+            default_max_time=8.0 * tau, min_time=min_time, sample_every=4, profile_every=5,
             y_bounds=ch.y_bounds, overlap_tolerance=OVERLAP_TOLERANCE * p.a, relaxation_time=tau,
             sound_speed=p.v_s,
             parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,

@@ -131,9 +131,15 @@ class SPHMethod(Method):
             vm /= float(rel)
         return vm
 
-    #: the start-up transient must have decayed below this fraction of v_av before steady-state
-    #: checks begin (min_time)
-    TRANSIENT = 0.01
+    #: the start-up transient must have decayed below this fraction of the asked standard error
+    #: ``rtol`` before the average may begin (min_time): 0.75 % of v_av at the default rtol 0.03
+    TRANSIENT_PER_RTOL = 0.25
+
+    @classmethod
+    def transient_allowance(cls, scene) -> float:
+        """Relative size of the start-up transient left at ``min_time``: ``rtol / 4``, so it cannot
+        matter against the error bar, and a loose rtol does not pay for a tight one's wait."""
+        return cls.TRANSIENT_PER_RTOL * float(scene.rtol)
 
     @classmethod
     def run_times(cls, scene, tau: float, proppant: bool) -> tuple[float, float]:
@@ -142,7 +148,7 @@ class SPHMethod(Method):
         The slowest mode of the start-up decays as ``exp(-t / tau_s)``, ``tau_s = tau / (mu_s / mu)``
         the suspension's viscous time; its initial relative size ``A0`` is ~1 from rest,
         ``mu_s / mu - 1`` from the pure-fluid profile and ~c from the ``suspension`` profile, so
-        ``min_time = tau_s ln(A0 / TRANSIENT)``.  Both are bounded on the safe side: ``mu_s / mu``
+        ``min_time = tau_s ln(A0 / (rtol / 4))`` (:meth:`transient_allowance`).  Both are bounded on the safe side: ``mu_s / mu``
         by the 2D Einstein line (1) for ``tau_s`` (the measured SPH mu_rel lies above it at every c:
         a longer wait) and by fit (34) for ``A0`` (measured at N = 1600: v_av falls from the
         Poiseuille start by a factor 1.58 at c = 0.15 and 1.85-2.0 at c = 0.3, decay times 620-700
@@ -159,7 +165,8 @@ class SPHMethod(Method):
         else:
             a0 = float(theory.fit34(c)) - 1.0
         tau_s = _decay_time(tau, c)
-        t_min = tau_s * max(0.25, math.log(a0 / cls.TRANSIENT)) if a0 > cls.TRANSIENT else 0.25 * tau
+        left = cls.transient_allowance(scene)
+        t_min = tau_s * max(0.25, math.log(a0 / left)) if a0 > left else 0.25 * tau
         return t_min, t_min + 3.0 * tau_s
 
     def time_step(self, scene, par=None) -> tuple[float, dict]:
