@@ -78,6 +78,9 @@ class Thermostat(ABC):
     """Changes velocities after each integrator step to control temperature."""
 
     name: ClassVar[str] = "thermostat"
+    #: False if :meth:`apply` changes only free particles (never rigid bodies or their members):
+    #: the run loop then skips re-placing the members after it
+    touches_bodies: ClassVar[bool] = True
 
     @abstractmethod
     def apply(self, sim) -> None:

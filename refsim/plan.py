@@ -11,8 +11,8 @@ scaling laws (21)-(28) of section 3.3:
   is ``T = max((B / rtol)^2, 2 tau (s / rtol)^2)`` (the second only if s > rtol): ``~ 1/rtol^2``.
   ``B`` and ``s`` are measured per (method, c, N) from the end of one run's curve.
 * **Across N** (21)-(28): the box side, density, sound speed and Re are fixed, so the time step
-  goes as ``t* ~ N^-1/2`` (26) for both methods (SPH: the sound CFL limit 0.25 h_eff / v_s binds
-  up to N ~ 5e4); the relaxation time ``tau = w^2 rho / (pi^2 mu)`` goes as ``N^1/2`` for PD, whose
+  goes as ``t* ~ N^-1/2`` (26) for both methods (SPH: the sound CFL limit 0.4 h_eff / v_s binds
+  up to N ~ 2.2e4); the relaxation time ``tau = w^2 rho / (pi^2 mu)`` goes as ``N^1/2`` for PD, whose
   viscosity falls as (25), and is fixed for SPH, whose viscosity is a parameter.  ``A`` is
   interpolated log-log between measured N and extrapolated with the law of its noise: PD at c = 0
   is thermal noise of the centre of mass, ``std(v) ~ sqrt(kT / M)`` with ``kT ~ D = f a / 12 ~ 1/N``

@@ -98,11 +98,12 @@ class RigidBodies:
         T = np.bincount(self.owner, arm[:, 0] * fm[:, 1] - arm[:, 1] * fm[:, 0], n)
         return F, T
 
-    def place(self, state, box) -> None:
+    def place(self, state, box, positions: bool = True) -> None:
         """Put member positions (folded into the periodic cell, like every particle) and velocities
-        where the body poses say (v = V + omega x arm)."""
+        where the body poses say (v = V + omega x arm); ``positions=False``: velocities only."""
         arm = self.arms()
-        state.x[self.members] = box.wrap(self.pos[self.owner] + arm)
+        if positions:
+            state.x[self.members] = box.wrap(self.pos[self.owner] + arm)
         state.v[self.members, 0] = self.vel[self.owner, 0] - self.omega[self.owner] * arm[:, 1]
         state.v[self.members, 1] = self.vel[self.owner, 1] + self.omega[self.owner] * arm[:, 0]
 

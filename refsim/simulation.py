@@ -61,7 +61,7 @@ class LeapFrog(Integrator):
         sim.compute_forces()
         self._kick(sim, h)
         if sim.bodies is not None:
-            sim.bodies.place(st, sim.box)
+            sim.bodies.place(st, sim.box, positions=False)     # the kick changed velocities only
 
 
 def _as_slice(idx: np.ndarray):
@@ -164,7 +164,7 @@ class Simulation:
             raise DivergenceError(step, f"NaN or inf ({exc})", hint="time step too large") from None
         if self.thermostat is not None:
             self.thermostat.apply(self)
-            if self.bodies is not None:
+            if self.bodies is not None and self.thermostat.touches_bodies:
                 self.bodies.place(self.state, self.box)
         self.step_count += 1
         self.time += self.dt

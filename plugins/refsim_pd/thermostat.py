@@ -65,6 +65,7 @@ class StripeBerendsen(Thermostat):
     """
 
     name = "berendsen-stripe"
+    touches_bodies = False        # fluid particles only (members and disks are never rescaled)
 
     def __init__(self, kT: float, width: float, layer: float, y_lo: float, y_hi: float,
                  dt: float | None = None, tau: float | None = None, dof_correction: bool = False):

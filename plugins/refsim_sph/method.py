@@ -90,12 +90,12 @@ class SPHMethod(Method):
 
     Time step: ``scene.dt``, or ``scene.dt_factor * t*`` (0.02 is the paper's), or by default
     the smallest stability limit of :func:`refsim_sph.params.dt_limits` (sound CFL
-    ``0.25 h_eff / v_s``, viscous ``0.125 h_eff^2 / nu``, body force, and ``0.1 t*`` for the
+    ``0.4 h_eff / v_s``, viscous ``0.125 h_eff^2 / nu``, body force, and ``0.1 t*`` for the
     proppant contacts) times :attr:`SAFETY` = 1.  A step above the smallest limit is refused.
-    The limits carry their own margin: measured at N = 1600, c = 0.15, runs are stable at twice
-    the limit and diverge at three times it.  The default is 0.046 t* at every N (the sound limit
-    binds up to N ~ 5e4, the viscous one beyond), 2.3 times the paper's 0.02 t*; the paper's step
-    is available as ``dt_factor = 0.02``.
+    The limits carry their own margin: measured at N = 1600 with proppant, runs are stable at
+    1.25 times the sound limit (CFL 0.5) and diverge near 1.9 times it (CFL 0.75).  The default is
+    0.074 t* up to N ~ 2.2e4, where the viscous limit takes over (0.054 t* at N = 4e4): 2.7-3.7
+    times the paper's 0.02 t*, which is available as ``dt_factor = 0.02``.
 
     Start: ``init="poiseuille"`` gives fluid and disks the pure-fluid profile (9), n = 1,
     ``v_max = g0 w^2 / (8 nu)``; ``"suspension"`` divides ``v_max`` by the relative viscosity of
@@ -260,7 +260,8 @@ class SPHMethod(Method):
                                       "mirrored wall velocities put the SPH no-slip condition there"),
             f_p=ch.rho_f * par["g0"], density=ch.rho_s, concentration=ch.concentration,
             n_proppant=ch.n_proppant, default_max_time=t_max, min_time=t_min, sample_every=1, profile_every=5,
-            relaxation_time=_decay_time(tau, ch.concentration),
+            # the fluid alone is deterministic and laminar: no fluctuating slow mode to sample
+            relaxation_time=_decay_time(tau, ch.concentration) if ch.bodies is not None else None,
             y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par["a"], parameters=par_out,
             sound_speed=par["v_s"], viscosity=par["mu0"],
         )

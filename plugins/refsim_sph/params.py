@@ -46,7 +46,11 @@ P_RUN = 0.0
 # time-step limits (Monaghan 1992; Morris, Fox & Zhu 1997) with h_eff = a_cut / 2: the Lucy
 # kernel of support a_cut has the width (RMS radius 0.4226 a_cut) of the cubic spline of
 # smoothing length 0.531 a_cut, the h those limits are stated for.
-CFL_SOUND = 0.25
+#: Sound CFL number: Monaghan's 0.4.  Measured at N = 1600: with proppant (c = 0.25-0.3, 5 seeds,
+#: 3000 time units) runs are stable at 0.5 (and were at 2 x 0.25, diverging at 3 x 0.25); at c = 0
+#: mu_eff is off by -0.0835 % at 0.25, 0.375 and 0.5 alike (the step is not what limits accuracy),
+#: while the cost falls as 1/CFL.
+CFL_SOUND = 0.4
 CFL_VISCOUS = 0.125
 CFL_FORCE = 0.25
 CONTACT = 0.1             # dt <= 0.1 t*: the spline contacts (14) of proppant (omega t* = 2 pi)
@@ -87,7 +91,7 @@ def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
 def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
     """Stability limits of the explicit step (each a maximal dt).
 
-    ``sound``: ``0.25 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.125 h_eff^2 / nu``;
+    ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.125 h_eff^2 / nu``;
     ``force``: ``0.25 sqrt(h_eff / g)`` for the body force; ``contact``: ``0.1 t*`` for the
     spline contacts (14) of proppant members (leap-frog is unstable at ``dt > t*/pi``).
     """
