@@ -237,6 +237,28 @@ def _write_wp(rows, out: Path):
     for r in rows:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     atomic_write_bytes(out / "work_precision.csv", buf.getvalue().encode())
+    plot_work_precision(rows, out)
+
+
+def read_work_precision(path) -> list[dict]:
+    """Rows of a work_precision.csv with the numbers as floats (for :func:`plot_work_precision`)."""
+    rows = []
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            d = {}
+            for k, v in r.items():
+                try:
+                    d[k] = float(v) if k not in ("study", "method", "seed", "dt_factor") and v != "" else v
+                except ValueError:
+                    d[k] = v
+            d["n_particles"] = int(d["n_particles"])
+            rows.append(d)
+    return rows
+
+
+def plot_work_precision(rows, out: Path) -> None:
+    """docs/images/work_precision.png from the rows of the study (or of its CSV)."""
+    out = Path(out)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -255,7 +277,13 @@ def _write_wp(rows, out: Path):
         k.append(n)
         x = [r["cpu_seconds"] for r in cur]
         y = [r["mu_eff_stderr_rel"] for r in cur]
-        ax.loglog(x, y, ls, marker="o", ms=3, color=colors.get(key, "k"), label=f"{m.upper()} c = {c:.2f}, N = {n}")
+        col = colors.get(key, "k")
+        # faint: windows shorter than one relaxation time, where the runner does not stop (they
+        # cannot show the slow mode's variance); solid: the errors a run may report
+        ax.loglog(x, y, ls, marker="o", ms=2, color=col, alpha=0.3)
+        ok = [(a, b) for a, b, r in zip(x, y, cur) if float(r["window_time"]) >= float(r["tau"])]
+        if ok:
+            ax.loglog(*zip(*ok), ls, marker="o", ms=4, color=col, label=f"{m.upper()} c = {c:.2f}, N = {n}")
         ax.annotate(f"N={n}", (x[-1], y[-1]), fontsize=7, xytext=(3, 0), textcoords="offset points")
     for r in rows:
         if r["study"] == "seed_scatter":
@@ -265,13 +293,13 @@ def _write_wp(rows, out: Path):
                         textcoords="offset points")
     ax.set_xlabel("CPU seconds (one core)")
     ax.set_ylabel("relative standard error of mu_eff")
-    ax.set_title("standard error of mu_eff against CPU time\n(one run per line, estimate at checkpoints; "
-                 "* = scatter over seeds)", fontsize=9)
+    ax.set_title("standard error of mu_eff against CPU time (one run per line; solid: window >= tau,\n"
+                 "where the runner may stop; faint: shorter windows; * = scatter over seeds)", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     acc = [r for r in rows if r["study"] == "sph_c0_accuracy"]
     for fac, mk in (("auto", "o"), (0.02, "s")):
-        sel = sorted((r for r in acc if r["dt_factor"] == fac), key=lambda r: r["cpu_seconds"])
+        sel = sorted((r for r in acc if str(r["dt_factor"]) == str(fac)), key=lambda r: r["cpu_seconds"])
         if not sel:
             continue
         x = [r["cpu_seconds"] for r in sel]

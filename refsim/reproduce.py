@@ -190,7 +190,7 @@ def fig6(p, out, stream=None, **executor):
                               [r["c_placed"] for r in sel], [r["mu_rel"] for r in sel],
                               _nan0([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], plots.COLORS.get(m, f"C{k}")))
     plots.relative_viscosity([("", panels_series)], Path(out) / "fig6.png",
-                             f"Relative viscosity (figure 6): mean +- std over {K} seeds, N = {p['particles']}"
+                             f"Figure 6: relative viscosity, N = {p['particles']}, {K} seeds"
                              + _caveat(executor))
     _write_csv(Path(out) / "fig6.csv", ["method", "concentration", "c_placed", "n_particles", "runs", "mu_rel",
                                         "mu_rel_std", "mu_rel_err", "einstein", "fit34"], table)
