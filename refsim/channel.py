@@ -89,7 +89,7 @@ def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rn
 def build_channel(*, n_particles: int, concentration: float, spacing: float, member_spacing: float,
                   mass: float, rng: np.random.Generator, radius_ratio: float = 0.05,
                   density_ratio: float = 2.0, proppant=None, exclusion: float | None = None,
-                  periodic_y: bool = False, gap_clearance: float | None = None) -> Channel:
+                  periodic_y: bool = False) -> Channel:
     """Build particles for a channel scene.
 
     Parameters
@@ -112,11 +112,6 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
         Lattice sites closer than this to a disk centre are removed (default ``R + 0.3 a``).
     periodic_y : bool
         Build a fully periodic box with no walls (for conservation tests).
-    gap_clearance : float, optional
-        Also remove lattice sites within this distance of the surfaces of *two* disks: a site in
-        a gap narrower than that sits in the repulsive core of both member rings and cannot move
-        out (measured: SPH at N = 1.6e5, c = 0.15, a fluid particle left in a 0.62 a gap between
-        two disks drove a leap-frog instability within 20 steps).
     """
     n = int(round(np.sqrt(n_particles)))
     w = n * spacing
@@ -151,12 +146,8 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
         size = [w, w if periodic_y else 1e9]
         tree = cKDTree(np.column_stack([centres[:, 0] % w, centres[:, 1] % w if periodic_y else centres[:, 1]]),
                        boxsize=size)
-        dist, _ = tree.query(np.column_stack([fluid[:, 0], fluid[:, 1]]), k=min(2, n_p))
-        dist = dist.reshape(len(fluid), -1)
-        keep = dist[:, 0] >= excl
-        if gap_clearance is not None and n_p >= 2:
-            keep &= ~((dist[:, 0] - R < gap_clearance) & (dist[:, 1] - R < gap_clearance))
-        fluid = fluid[keep]
+        dist, _ = tree.query(np.column_stack([fluid[:, 0], fluid[:, 1]]), k=1)
+        fluid = fluid[dist >= excl]
     n_f = len(fluid)
 
     parts = [fluid]

@@ -446,21 +446,3 @@ def test_startup_from_rest_follows_the_series_solution():
     rms = np.sqrt(np.mean(np.square(errs))) / vm
     print(f"start-up: RMS error {rms:.4f} v_max after {cpu:.1f} CPU s")
     assert rms < 0.005
-
-
-def test_no_fluid_site_is_left_in_a_narrow_gap_between_two_disks():
-    """A fluid site closer than a to the surfaces of two disks would sit in the repulsive core of
-    both member rings (measured: the leap-frog instability of SPH at N = 1.6e5, c = 0.15): the SPH
-    channel removes such sites; the plain builder keeps them."""
-    from refsim.channel import build_channel
-    a, R = 1.0, 4.0
-    centres = [[20.0, 40.0], [20.0 + 2 * R + 0.62 * a, 40.0]]          # surfaces 0.62 a apart
-    kw = dict(n_particles=6400, concentration=0.0, spacing=a, member_spacing=a, mass=1.0,
-              rng=np.random.default_rng(0), radius_ratio=R / 80.0, proppant=centres)
-
-    def in_gap(ch):
-        x = ch.state.x[ch.state.kind == FLUID]
-        d = np.stack([np.hypot(*(x - c).T) - R for c in centres])
-        return int(np.count_nonzero((d < a).all(axis=0)))
-    assert in_gap(build_channel(**kw)) > 0
-    assert in_gap(build_channel(**kw, gap_clearance=a)) == 0

@@ -214,8 +214,7 @@ class SPHMethod(Method):
         dt, lim = self.time_step(scene, par)
         ch = build_channel(n_particles=scene.n_particles, concentration=scene.concentration, spacing=par["a"],
                            member_spacing=par["a"], mass=par["m"], rng=rng, radius_ratio=scene.radius_ratio,
-                           density_ratio=scene.density_ratio, proppant=scene.proppant,
-                           gap_clearance=par["a"])
+                           density_ratio=scene.density_ratio, proppant=scene.proppant)
         has_p = ch.bodies is not None
         forces = make_forces(par, par["rho_nominal"], has_p, bodies=ch.bodies, **self.sph_options)
         sph = forces[0]
