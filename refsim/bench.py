@@ -38,7 +38,7 @@ def throughput_case(method: str, n_particles: int, concentration: float, seconds
     t_build = time.perf_counter() - t_build
     if finder:
         sim.nlist.finder = finder
-    sim.watch_every = 10**9
+    sim.watch_every = 10                         # the divergence watch stays on (a blow-up must not be timed)
     sim.run(5)                                   # warm-up: first forces, first pair build
     b0, s0 = sim.nlist.n_builds, sim.step_count
     steps, t0 = 0, time.perf_counter()
