@@ -197,7 +197,7 @@ class Pairs:
             m = np.zeros(len(self.i), bool)
             for a, b in kinds:
                 m |= ((ki == a) & (kj == b)) | ((ki == b) & (kj == a))
-            sel = _as_slice(np.nonzero(m)[0])
+            sel = as_slice(np.nonzero(m)[0])
             self._select[key] = sel
         return sel
 
@@ -209,8 +209,8 @@ def _minimum_image(d: np.ndarray, period: float, buf: np.ndarray) -> None:
     d -= buf
 
 
-def _as_slice(idx: np.ndarray):
-    """A sorted index array as a slice when it is contiguous."""
+def as_slice(idx: np.ndarray):
+    """A sorted index array as a slice when it is contiguous (views instead of gathers)."""
     if len(idx) == 0:
         return slice(0, 0)
     if idx[-1] - idx[0] + 1 == len(idx):
@@ -295,7 +295,7 @@ class NeighbourList:
         margin = reach + self.max_drift
         if 2.0 * (reach + 2.0 * self.max_drift) < box.lx:
             near = (xs < margin) | (xs > box.lx - margin)
-            wrap = _as_slice(np.nonzero(near[i] | near[j])[0])
+            wrap = as_slice(np.nonzero(near[i] | near[j])[0])
         else:
             wrap = None
         self.pairs = Pairs(i, j, wrap_x=wrap)

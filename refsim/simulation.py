@@ -5,7 +5,7 @@ import numpy as np
 
 from .box import Box
 from .interfaces import ForceModel, Integrator, Thermostat
-from .pairs import NeighbourList
+from .pairs import NeighbourList, as_slice
 from .rigid import RigidBodies
 from .state import ParticleState
 
@@ -64,13 +64,6 @@ class LeapFrog(Integrator):
             sim.bodies.place(st, sim.box, positions=False)     # the kick changed velocities only
 
 
-def _as_slice(idx: np.ndarray):
-    """A contiguous index array as a slice (views instead of gathers in the hot path)."""
-    if len(idx) and idx[-1] - idx[0] + 1 == len(idx):
-        return slice(int(idx[0]), int(idx[-1]) + 1)
-    return idx if len(idx) else slice(0, 0)
-
-
 def _wrap_rows(x, box: Box):
     x[:, 0] %= box.lx
     if box.periodic_y:
@@ -124,8 +117,8 @@ class Simulation:
     def refresh_masks(self) -> None:
         """Recompute cached index sets after the particle set changed."""
         st = self.state
-        self.free_idx = _as_slice(np.nonzero(st.free)[0])
-        self.mobile_idx = _as_slice(np.nonzero(st.mobile)[0])
+        self.free_idx = as_slice(np.nonzero(st.free)[0])
+        self.mobile_idx = as_slice(np.nonzero(st.mobile)[0])
         self.inv_mass = np.where(st.m > 0, 1.0 / np.where(st.m > 0, st.m, 1.0), 0.0)[self.free_idx]
         self.needs_forces = True
         self.nlist.pairs = None

@@ -446,3 +446,28 @@ def test_startup_from_rest_follows_the_series_solution():
     rms = np.sqrt(np.mean(np.square(errs))) / vm
     print(f"start-up: RMS error {rms:.4f} v_max after {cpu:.1f} CPU s")
     assert rms < 0.005
+
+
+@pytest.mark.parametrize("opts", [dict(), dict(members="boundary", shear_correction=True)])
+def test_forces_do_not_depend_on_the_pair_order(opts):
+    """The force pass takes views when the pairs come grouped by kind (fluid-fluid first, as the
+    neighbour list builds them) and index sets otherwise: a shuffled pair list, where the
+    fluid-fluid pairs (and their core term (20)) are no prefix, gives the same forces."""
+    from refsim.pairs import Pairs
+    ch, par = small_channel()
+    s = ch.state
+    f = SPHForce(**sph_kwargs(par, **opts))
+    f.bodies = ch.bodies
+    sim = Simulation(s, ch.box, [f], LeapFrog(0.01), bodies=ch.bodies, skin=0.3 * par["a"])
+    sim.compute_forces()
+    ref, pe_ref = s.f.copy(), sim.potential_energy
+    built = sim.nlist.pairs
+    perm = np.random.default_rng(1).permutation(len(built))
+    shuffled = Pairs(built.i[perm], built.j[perm])
+    shuffled.update(s.x, ch.box)
+    sel = shuffled.select(0, s.kind, f.kinds)
+    assert not isinstance(sel, slice)
+    s.f.fill(0.0)
+    pe = f.add_forces(s, shuffled, sel)
+    assert np.abs(s.f - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert pe == pytest.approx(pe_ref, rel=1e-12) and pe_ref > 0

@@ -80,6 +80,7 @@ import numpy as np
 
 from refsim.forces import accumulate_component, chunks
 from refsim.interfaces import ForceModel
+from refsim.pairs import as_slice
 from refsim.state import FLUID, PROPPANT, WALL
 
 from .kernel import lucy, lucy_norm, lucy_with_gradient
@@ -88,14 +89,6 @@ WALL_PRESSURES = ("extrapolate", "rho0", "summed")
 WALL_VELOCITIES = ("mirror", "zero")
 MEMBERS = ("none", "density", "boundary")
 
-
-def _as_slice(idx: np.ndarray, n: int):
-    """A contiguous index array as a slice (views instead of gathers)."""
-    if len(idx) == 0:
-        return slice(0, 0)
-    if idx[-1] - idx[0] + 1 == len(idx):
-        return slice(int(idx[0]), int(idx[-1]) + 1)
-    return idx
 
 
 class SPHForce(ForceModel):
@@ -220,18 +213,18 @@ class SPHForce(ForceModel):
         bnd_kind[PROPPANT] = self.members == "boundary"
         bi, bj = bnd_kind[ki], bnd_kind[kj]
         partner_i, partner_j = (ki == FLUID) | bi, (kj == FLUID) | bj
-        force = _as_slice(np.nonzero(partner_i & partner_j)[0], len(i))
+        force = as_slice(np.nonzero(partner_i & partner_j)[0])
         fki, fkj = ki[force], kj[force]
-        ff = _as_slice(np.nonzero((fki == FLUID) & (fkj == FLUID))[0], len(fki))
+        ff = as_slice(np.nonzero((fki == FLUID) & (fkj == FLUID))[0])
         fb = np.nonzero(((ki == FLUID) & bj) | (bi & (kj == FLUID)))[0]
         fb_fluid = np.where(ki[fb] == FLUID, i[fb], j[fb])
         fb_bnd = np.where(ki[fb] == FLUID, j[fb], i[fb])
         fbf = np.nonzero(((fki == FLUID) & bnd_kind[fkj]) | (bnd_kind[fki] & (fkj == FLUID)))[0]
         boundary = np.nonzero(bnd_kind[kind])[0]
         c = dict(pairs=pairs, n=state.n, i=i, j=j, force=force, fi=i[force], fj=j[force], ff=ff,
-                 fw=_as_slice(fb, len(i)), fw_fluid=fb_fluid, fw_wall=fb_bnd,
+                 fw=as_slice(fb), fw_fluid=fb_fluid, fw_wall=fb_bnd,
                  fw_sign=np.where(ki[fb] == FLUID, 1.0, -1.0),
-                 fw_in_force=_as_slice(fbf, len(fki)),
+                 fw_in_force=as_slice(fbf),
                  fw_in_force_fluid=np.where(fki[fbf] == FLUID, i[force][fbf], j[force][fbf]),
                  wall_all=boundary, walls_only=np.nonzero(kind == WALL)[0])
         # partners of the shear factor of each force pair: (i, j), or (fluid, fluid) for a
@@ -346,25 +339,15 @@ class SPHForce(ForceModel):
         equation of state is not tracked).
         """
         c = self._pair_cache(state, pairs, sel)
-        n, h = state.n, self.h
+        h = self.h
         r2 = pairs.r2[sel]
         m_pairs = len(r2)
         # pass 1: kernel values psi, psi'/r and G of every density pair
         w, dwr, G = np.empty(m_pairs), np.empty(m_pairs), np.empty(m_pairs)
-        cn = lucy_norm(h)
         for s in chunks(m_pairs):
-            om = np.sqrt(r2[s])
-            om *= 1.0 / h
-            np.minimum(om, 1.0, out=om)
-            np.subtract(1.0, om, out=om)          # 1 - r/h
-            om2 = om * om
-            t = np.multiply(om, -3.0 * cn, out=w[s])
-            t += 4.0 * cn
-            t *= om2
-            t *= om                               # psi = c (1 + 3q)(1 - q)^3 = c (4 - 3 om) om^3
-            d = np.multiply(om2, -12.0 * cn / (h * h), out=dwr[s])
+            lucy_with_gradient(np.sqrt(r2[s]), h, out=(w[s], dwr[s]))
             g = np.add(r2[s], self.eps_a2, out=G[s])
-            np.divide(d, g, out=g)
+            np.divide(dwr[s], g, out=g)
         rho, _ = self.densities(state, pairs, sel, w)
         p = self.pressure(rho)
         dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
@@ -380,7 +363,6 @@ class SPHForce(ForceModel):
         ff = c["ff"]
         core_in_loop = bool(self.f_core) and isinstance(ff, slice) and ff.start == 0
         n_core = ff.stop if core_in_loop else 0
-        ac = self.a_core
         pe = 0.0
         fx, fy = np.empty(len(i)), np.empty(len(i))
         for s in chunks(len(i)):
@@ -411,27 +393,34 @@ class SPHForce(ForceModel):
             coef *= -self.m * self.m
             if s.start < n_core:
                 k = slice(0, min(s.stop, n_core) - s.start)
-                q = np.multiply(r2f[s][k], -1.0 / (ac * ac))
-                q += 1.0
-                np.maximum(q, 0.0, out=q)
-                q3 = q * q
-                q3 *= q
-                pe += float(np.multiply(q3, q).sum())   # not np.dot: BLAS would spawn threads
-                q3 *= 2.0 * self.f_core / ac
+                q3, e = self._core(r2f[s][k])
+                pe += e
                 coef[k] += q3
             np.multiply(dx[s], coef, out=fx[s])
             np.multiply(dy[s], coef, out=fy[s])
         if self.f_core and not core_in_loop:
-            # the fluid-fluid pairs are not a prefix (unusual ordering): core pass on its own
-            q = np.maximum(1.0 - r2f[ff] * (1.0 / (ac * ac)), 0.0)
-            q3 = q * q * q
-            pe = float(np.multiply(q3, q).sum())
-            q3 *= 2.0 * self.f_core / ac
+            # the fluid-fluid pairs are not a prefix of the force pairs (pairs not grouped by
+            # kind, e.g. a Pairs built by hand): the core term on its own
+            q3, pe = self._core(r2f[ff])
             fx[ff] += dx[ff] * q3
             fy[ff] += dy[ff] * q3
         accumulate_component(state.f[:, 0], i, j, fx)
         accumulate_component(state.f[:, 1], i, j, fy)
-        return self.f_core * ac / 4.0 * pe
+        return pe
+
+    def _core(self, r2):
+        """Core potential (20) of fluid pairs at squared distances ``r2``: the pair-force
+        coefficient along ``r_ij``, ``(2 f / a_core) (1 - r^2/a_core^2)^3`` (force ``coef r_ij``),
+        and the energy ``f a_core / 4 sum (1 - r^2/a_core^2)^4``."""
+        ac = self.a_core
+        q = np.multiply(r2, -1.0 / (ac * ac))
+        q += 1.0
+        np.maximum(q, 0.0, out=q)
+        q3 = q * q
+        q3 *= q
+        energy = self.f_core * ac / 4.0 * float(np.multiply(q3, q).sum())   # not np.dot: BLAS threads
+        q3 *= 2.0 * self.f_core / ac
+        return q3, energy
 
     # ------------------------------------------------------------------ diagnostics
     def fluid_pressure(self, state) -> float:

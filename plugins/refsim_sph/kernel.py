@@ -42,12 +42,22 @@ def lucy_dpsi_over_r(r, h: float):
     return (-12.0 * lucy_norm(h) / (h * h)) * om * om
 
 
-def lucy_with_gradient(r, h: float):
-    """``(psi(r), psi'(r) / r)`` sharing one evaluation of ``1 - r/h`` (the hot path)."""
-    om = 1.0 - np.minimum(np.asarray(r, dtype=float) * (1.0 / h), 1.0)
-    om2 = om * om
+def lucy_with_gradient(r, h: float, out=None):
+    """``(psi(r), psi'(r) / r)`` sharing one evaluation of ``1 - r/h`` (the hot path); written into
+    ``out = (psi, dpsi_over_r)`` if given (e.g. blocks of the whole pair arrays)."""
+    w, om2 = (None, None) if out is None else out
+    om = np.multiply(np.asarray(r, dtype=float), 1.0 / h)
+    np.minimum(om, 1.0, out=om)
+    np.subtract(1.0, om, out=om)
+    om2 = np.multiply(om, om, out=om2)
     c = lucy_norm(h)
-    return (c * (4.0 - 3.0 * om)) * om2 * om, (-12.0 * c / (h * h)) * om2
+    w = np.multiply(om, 3.0, out=w)          # (c (4 - 3 om)) om^2 om, in place
+    np.subtract(4.0, w, out=w)
+    w *= c
+    w *= om2
+    w *= om
+    om2 *= -12.0 * c / (h * h)
+    return w, om2
 
 
 def lattice_density(h_over_a0: float, shift: float = 0.0, n_images: int | None = None) -> float:
