@@ -223,9 +223,16 @@ def test_sweep_killed_at_random_moments_resumes_to_the_same_numbers(tmp_path, me
     out = tmp_path / "killed"
     kills = 0
     for _ in range(4):
+        before = len(list(out.glob("runs/*/result.json")))
         proc = subprocess.Popen(cmd + ["sweep", *common, "--out", str(out)], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rnd.uniform(0.8, 3.0))
+        # kill mid-sweep: at a random moment after this attempt has finished a run (a fixed sleep
+        # let a fast machine finish the whole sweep first, and then nothing was killed)
+        t0 = time.monotonic()
+        while proc.poll() is None and len(list(out.glob("runs/*/result.json"))) <= before \
+                and time.monotonic() - t0 < 60:
+            time.sleep(0.02)
+        time.sleep(rnd.uniform(0.0, 0.3))
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             kills += 1
