@@ -131,6 +131,33 @@ class SplineForce(ForceModel):
             out += half * (self.magnitude(np.maximum(pts, 1e-12)) * wg).sum(-1)
         return out
 
+    def local_rates(self, state, pairs, sel):
+        """Stiffness of each free particle along x and y (:meth:`ForceModel.local_rates`).
+
+        For a pair, ``-d(F e_ij)/dx_i = -F'(r) e e^T - (F / r)(1 - e e^T)``; its diagonal entries are
+        summed over the partners and divided by the particle's mass.  Near ``r = a`` the radial part
+        is the bond stiffness ``6 f / a``; it grows as ``13 f a^13 / r^14`` inside, which is what a
+        fluid particle pressed against proppant members feels.  No damping share."""
+        r2 = pairs.r2[sel]
+        n = state.n
+        omega2 = np.zeros((n, 2))
+        inside = np.nonzero(r2 < self.cutoff * self.cutoff * (1.0 - 1e-4))[0]
+        if not len(inside):
+            return None, omega2
+        s = r2[inside]
+        g = self.magnitude_over_r(s)                                  # F / r
+        dlt = 1e-6
+        dg = (self.magnitude_over_r(s * (1 + dlt)) - self.magnitude_over_r(s * (1 - dlt))) / (2 * dlt * s)
+        fprime = g + 2.0 * s * dg                                     # dF/dr
+        i, j = pairs.i[sel][inside], pairs.j[sel][inside]
+        free = state.free.astype(float)
+        wi, wj = free[i] / state.m[i], free[j] / state.m[j]
+        for d, comp in enumerate((pairs.dx[sel][inside], pairs.dy[sel][inside])):
+            e2 = comp * comp / s
+            k = -fprime * e2 - g * (1.0 - e2)
+            omega2[:, d] = np.bincount(i, k * wi, n) + np.bincount(j, k * wj, n)
+        return None, omega2
+
     def add_forces(self, state, pairs, sel) -> float:
         r2, dx, dy = pairs.r2[sel], pairs.dx[sel], pairs.dy[sel]
         fx, fy = np.empty(len(r2)), np.empty(len(r2))

@@ -58,6 +58,18 @@ class ForceModel(ABC):
         """Optional divergence check; return a message if the state is unphysical."""
         return None
 
+    def local_rates(self, state, pairs, sel):
+        """Optional: this model's share of each particle's local stiffness, for the time step.
+
+        Returns ``(gamma, omega2)``, arrays of shape ``(n, 2)`` (or None for a share the
+        model does not have): the damping rate ``-d a_i,d / d v_i,d`` and the stiffness
+        ``-d a_i,d / d x_i,d`` of particle i along x and y, its partners held fixed (the
+        diagonal of the linearised equations of motion).  :meth:`refsim.simulation.Simulation.stability`
+        sums them over the models and compares ``2 gamma dt + omega^2 dt^2`` with the
+        leap-frog bound 4.  Models that leave it out are taken as never stiff.
+        """
+        return None
+
 
 class Integrator(ABC):
     """Advances a simulation by one time step ``dt``."""

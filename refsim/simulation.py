@@ -10,12 +10,29 @@ from .rigid import RigidBodies
 from .state import ParticleState
 
 
+#: the sub-step count keeps ``2 gamma dt + omega^2 dt^2`` of every particle at or below this
+#: (the leap-frog bound is 4; measured at N = 4e4, c = 0.3: bulk SPH fluid at 2.2-2.7, a fluid
+#: particle in a gap between two disks at 4.3, which diverges within 35 steps)
+STABILITY_TARGET = 3.2
+#: more sub-steps than this are refused (a contact squeezed beyond what any step resolves)
+MAX_SUBSTEPS = 16
+
+
+def stiffness_hint(s: dict) -> str:
+    """The 'likely cause' of a local instability, from :meth:`Simulation.stability`."""
+    return (f"particle {s['particle']}: 2 gamma dt + (omega dt)^2 = {s['S']:.3g} along {s['direction']} "
+            f"(viscous damping gamma dt = {s['gamma_dt']:.3g}, contact stiffness omega dt = "
+            f"{s['omega_dt']:.3g}) against the leap-frog bound 4: a stiffness the global time-step "
+            f"limits do not see (e.g. fluid squeezed between two disks); lower dt")
+
+
 class DivergenceError(RuntimeError):
     """A run became unphysical.  ``step``, ``cause`` and ``particles`` say when, why and who;
     the simulation has been put back to its last good state (``sim.step_count`` tells which)."""
 
     def __init__(self, step: int, cause: str, particles=(), hint: str = ""):
-        self.step, self.cause, self.particles, self.hint = step, cause, list(particles)[:10], hint
+        self.step, self.cause, self.hint = step, cause, hint
+        self.particles = [int(p) for p in list(particles)[:5]]
         who = f" (particles {self.particles})" if self.particles else ""
         msg = f"run diverged at step {step}: {cause}{who}"
         super().__init__(msg + (f"; likely cause: {hint}" if hint else ""))
@@ -109,6 +126,11 @@ class Simulation:
         self.needs_forces = True
         self.observers: list = []
         self.watch_every = 10
+        #: every this many steps (0: never) compare the local stiffnesses the force models report
+        #: (:meth:`stability`) with the leap-frog bound and choose :attr:`substeps`
+        self.stability_every = 0
+        #: sub-steps of ``dt / substeps`` per step (observers and the clock see whole steps)
+        self.substeps = 1
         self.speed_limit = np.inf
         self._last_good = None
         self.refresh_masks()
@@ -147,14 +169,91 @@ class Simulation:
         self.potential_energy = pe
         self.needs_forces = False
 
-    def step(self) -> None:
+    def stability(self, dt: float | None = None) -> dict:
+        """Local leap-frog stability of the free particles at step ``dt`` (default the step's).
+
+        Each force model reports the damping rate ``gamma`` and stiffness ``omega^2`` it gives
+        each particle along x and y (:meth:`refsim.interfaces.ForceModel.local_rates`); summed,
+        the kick-drift-kick step of ``v' = -gamma v - omega^2 x`` is stable while
+        ``S = 2 gamma dt + omega^2 dt^2 < 4`` (and ``gamma dt < 2``).  Returns the largest S, the
+        particle and direction it belongs to, its two shares, and the number of sub-steps
+        ``k`` that brings ``S(dt / k)`` to :data:`STABILITY_TARGET`.  A global limit such as
+        a CFL number bounds these only for a regular neighbourhood: a fluid particle in a gap
+        between two disks is both more damped and stiffer (see the SPH force's ``local_rates``).
+        """
+        dt = self.dt if dt is None else float(dt)
+        st = self.state
+        if self.needs_forces:
+            self.compute_forces()
+        pairs = self.nlist.update(st, self.box)
+        gamma = np.zeros((st.n, 2))
+        omega2 = np.zeros((st.n, 2))
+        for k, fm in enumerate(self.forces):
+            rates = fm.local_rates(st, pairs, pairs.select(k, st.kind, fm.kinds))
+            if rates is None:
+                continue
+            g, w2 = rates
+            if g is not None:
+                gamma += g
+            if w2 is not None:
+                omega2 += w2
+        np.maximum(omega2, 0.0, out=omega2)
+        S = 2.0 * gamma * dt + omega2 * dt * dt
+        flat = int(np.argmax(S))
+        i, d = divmod(flat, 2)
+        g_dt, w2_dt2 = float(gamma[i, d] * dt), float(omega2[i, d] * dt * dt)
+        k = 1
+        while 2.0 * g_dt / k + w2_dt2 / (k * k) > STABILITY_TARGET and k < 1 << 20:
+            k += 1
+        # the worst particle need not stay the worst at dt / k: check all at k
+        while float(np.max(2.0 * gamma * dt / k + omega2 * (dt / k) ** 2)) > STABILITY_TARGET:
+            k += 1
+        return {"S": float(S[i, d]), "particle": i, "direction": "xy"[d], "gamma_dt": g_dt,
+                "omega_dt": float(np.sqrt(w2_dt2)), "substeps": k}
+
+    def _explain(self, hint: str) -> str:
+        """The hint of a divergence, made precise where the last good state shows a local
+        stiffness beyond the stable step (which limit was violated, by whom)."""
         try:
+            s = self.stability(self.dt / self.substeps)
+        except Exception:  # noqa: BLE001 - a diagnosis must not hide the divergence
+            return hint
+        return stiffness_hint(s) if s["S"] > STABILITY_TARGET else hint
+
+    def update_substeps(self) -> None:
+        """Choose :attr:`substeps` from :meth:`stability`; raise DivergenceError past
+        :data:`MAX_SUBSTEPS` (a contact that no affordable step resolves)."""
+        s = self.stability()
+        if s["substeps"] > MAX_SUBSTEPS:
+            raise DivergenceError(self.step_count, f"local stiffness needs {s['substeps']} sub-steps "
+                                  f"(more than {MAX_SUBSTEPS})", [s["particle"]], stiffness_hint(s))
+        self.substeps = s["substeps"]
+
+    def _integrate(self) -> None:
+        k = self.substeps
+        if k <= 1:
             self.integrator.step(self)
+            return
+        dt = self.integrator.dt
+        self.integrator.dt = dt / k
+        try:
+            for _ in range(k):
+                self.integrator.step(self)
+        finally:
+            self.integrator.dt = dt
+
+    def step(self) -> None:
+        if self.stability_every and self.step_count % self.stability_every == 0:
+            self.update_substeps()
+        try:
+            self._integrate()
         except FloatingPointError as exc:
             step = self.step_count + 1
+            hint = "time step too large"
             if self._last_good is not None:
                 self.restore(self._last_good)
-            raise DivergenceError(step, f"NaN or inf ({exc})", hint="time step too large") from None
+                hint = self._explain(hint)
+            raise DivergenceError(step, f"NaN or inf ({exc})", hint=hint) from None
         if self.thermostat is not None:
             self.thermostat.apply(self)
             if self.bodies is not None and self.thermostat.touches_bodies:
@@ -250,6 +349,7 @@ class Simulation:
             step = self.step_count
             if self._last_good is not None:
                 self.restore(self._last_good)
+                hint = self._explain(hint)
             raise DivergenceError(step, msg, who, hint)
         self._last_good = self.snapshot()
 

@@ -59,15 +59,16 @@ def cache_dir() -> Path | None:
     return base / "sph"
 
 
-def cache_key(scene, par: dict, sph_options: dict) -> str:
-    """Hash of everything that determines the equilibrated configuration."""
+def cache_key(scene, par: dict, sph_options: dict, dt: float | None = None) -> str:
+    """Hash of everything that determines the equilibrated configuration (``dt``: its step)."""
     from refsim import __version__
     keep = ("a", "m", "f", "a_cut", "B", "gamma", "eps_a2", "nu", "a_core", "f_core", "spline_cutoff",
             "p_target", "rho_nominal")
     d = dict(n=scene.n_particles, c=scene.concentration, seed=scene.seed, R=scene.radius_ratio,
              rho_p=scene.density_ratio, proppant=[list(map(float, p)) for p in scene.proppant or ()],
              par={k: float(par[k]) for k in keep}, opts={k: sph_options[k] for k in sorted(sph_options)},
-             schedule=[EQ_VERSION, COMPRESSION, COMPRESS, RAMP, HOLD, DAMP, DT_FRACTION], version=__version__)
+             schedule=[EQ_VERSION, COMPRESSION, COMPRESS, RAMP, HOLD, DAMP, DT_FRACTION], version=__version__,
+             dt=None if dt is None else repr(float(dt)))
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
 
@@ -158,7 +159,7 @@ def equilibrated(ch, forces, par: dict, scene, dt_max: float, sph_options: dict 
     """Equilibrate ``ch`` (or load the cached result for this configuration); return statistics."""
     sph_options = dict(sph_options or {})
     folder = cache_dir()
-    key = cache_key(scene, par, sph_options)
+    key = cache_key(scene, par, sph_options, DT_FRACTION * dt_max)
     path = folder / f"{key}.npz" if folder is not None else None
     st, bodies = ch.state, ch.bodies
     if path is not None and path.exists():

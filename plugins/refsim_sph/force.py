@@ -408,6 +408,48 @@ class SPHForce(ForceModel):
         accumulate_component(state.f[:, 1], i, j, fy)
         return pe
 
+    def local_rates(self, state, pairs, sel):
+        """Viscous damping rate of each fluid particle along x and y (:meth:`ForceModel.local_rates`).
+
+        Linearising the viscous part of (19) in ``v_i`` (partners fixed):
+        ``gamma_i,d = sum_j 16 nu m G_ij x_ij,d^2 / ((rho_i + rho_j) lambda_ij) (1 + w_ij / W_j)``
+        with ``G = -psi'(r) / (r (r^2 + eps a^2))`` and, for a boundary partner j with
+        mirrored velocity, ``w_ij / W_j`` the weight of i among j's fluid neighbours: a member
+        that sees only i mirrors i's own velocity, which doubles the pair's damping.  In the
+        bulk at the viscous limit ``gamma dt ~ 1.1``; a fluid particle in a gap between two
+        disks reaches 1.7-1.8 (measured at N = 4e4, c = 0.3) and, with the contact stiffness of
+        (14) beside it, crosses the leap-frog bound ``2 gamma dt + omega^2 dt^2 = 4``.  The
+        pressure and core (20) stiffnesses are left out: ``omega^2 dt^2`` of either is below 0.2
+        at the sound limit.  Uses the densities and shear factors of the last evaluation."""
+        if self.rho is None or len(self.rho) != state.n:
+            return None, None
+        c = self._pair_cache(state, pairs, sel)
+        n = state.n
+        r2 = pairs.r2[sel]
+        w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
+        G = -dwr / (r2 + self.eps_a2)
+        W = np.bincount(c["fw_wall"], w[c["fw"]], n)
+        fs = c["force"]
+        fi, fj = c["fi"], c["fj"]
+        Gf, wf = G[fs], w[fs]
+        bnd = np.zeros(256, bool)
+        bnd[WALL] = True
+        bnd[PROPPANT] = self.members == "boundary"
+        if self.wall_velocity == "mirror":
+            mir_i = 1.0 + np.where(bnd[state.kind[fj]], wf / np.maximum(W[fj], 1e-300), 0.0)
+            mir_j = 1.0 + np.where(bnd[state.kind[fi]], wf / np.maximum(W[fi], 1e-300), 0.0)
+        else:
+            mir_i = mir_j = 1.0
+        coef = 16.0 * self.nu * self.m * Gf / (self.rho[fi] + self.rho[fj])
+        if self.lam is not None and self.shear_correction:
+            coef /= 0.5 * (self.lam[c["li"]] + self.lam[c["lj"]])
+        fl = (state.kind == FLUID).astype(float)
+        gamma = np.zeros((n, 2))
+        for d, comp in enumerate((pairs.dx[sel][fs], pairs.dy[sel][fs])):
+            g = coef * comp * comp
+            gamma[:, d] = (np.bincount(fi, g * mir_i, n) + np.bincount(fj, g * mir_j, n)) * fl
+        return gamma, None
+
     def _core(self, r2):
         """Core potential (20) of fluid pairs at squared distances ``r2``: the pair-force
         coefficient along ``r_ij``, ``(2 f / a_core) (1 - r^2/a_core^2)^3`` (force ``coef r_ij``),

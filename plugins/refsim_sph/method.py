@@ -52,6 +52,9 @@ from .force import SPHForce
 
 #: Verlet skin in units of the spacing a (pairs within a_cut + skin are kept).
 SKIN = 0.3
+#: steps between checks of the local stability bound with proppant (Simulation.stability): a gap
+#: closes over hundreds of steps, a check costs about a fifth of a step
+STABILITY_EVERY = 5
 #: thermal-like random velocities v0 / v_s of (32); 0 switches them off (see ``SPHMethod``)
 V0_OVER_VS = 0.0
 
@@ -90,12 +93,17 @@ class SPHMethod(Method):
 
     Time step: ``scene.dt``, or ``scene.dt_factor * t*`` (0.02 is the paper's), or by default
     the smallest stability limit of :func:`refsim_sph.params.dt_limits` (sound CFL
-    ``0.4 h_eff / v_s``, viscous ``0.125 h_eff^2 / nu``, body force, and ``0.1 t*`` for the
+    ``0.4 h_eff / v_s``, viscous ``0.1 h_eff^2 / nu``, body force, and ``0.1 t*`` for the
     proppant contacts) times :attr:`SAFETY` = 1.  A step above the smallest limit is refused.
     The limits carry their own margin: measured at N = 1600 with proppant, runs are stable at
     1.25 times the sound limit (CFL 0.5) and diverge near 1.9 times it (CFL 0.75).  The default is
-    0.074 t* up to N ~ 2.2e4, where the viscous limit takes over (0.054 t* at N = 4e4): 2.7-3.7
-    times the paper's 0.02 t*, which is available as ``dt_factor = 0.02``.
+    0.074 t* up to N ~ 1.4e4, where the viscous limit takes over (0.043 t* at N = 4e4): 2.2-3.7
+    times the paper's 0.02 t*, which is available as ``dt_factor = 0.02``.  With proppant the
+    run also checks the local bound ``2 gamma dt + omega^2 dt^2 <= 3.2`` of every fluid
+    particle every :data:`STABILITY_EVERY` steps and sub-steps while it is crossed
+    (:meth:`refsim.simulation.Simulation.stability`): fluid squeezed between two disks is
+    damped (mirrored member velocities) and held (contacts (14)) more stiffly than the global
+    limits assume, which diverged N = 1e4 and 4e4 runs at c = 0.3.
 
     Start: ``init="poiseuille"`` gives fluid and disks the pure-fluid profile (9), n = 1,
     ``v_max = g0 w^2 / (8 nu)``; ``"suspension"`` divides ``v_max`` by the relative viscosity of
@@ -266,6 +274,10 @@ class SPHMethod(Method):
             sound_speed=par["v_s"], viscosity=par["mu0"],
         )
         sim.speed_limit = 5.0 * par["v_s"]
+        if has_p:
+            # fluid between disks is damped and held more stiffly than dt_limits assume: check
+            # the local leap-frog bound every few steps and sub-step where it is crossed
+            sim.stability_every = STABILITY_EVERY
         sim.channel = ch
         return sim
 

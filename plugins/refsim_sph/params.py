@@ -51,7 +51,12 @@ P_RUN = 0.0
 #: mu_eff is off by -0.0835 % at 0.25, 0.375 and 0.5 alike (the step is not what limits accuracy),
 #: while the cost falls as 1/CFL.
 CFL_SOUND = 0.4
-CFL_VISCOUS = 0.125
+#: Viscous number: 0.1 (Morris et al. give 0.125).  With h_eff = a_cut / 2 the linearised viscous
+#: damping of a bulk fluid particle is gamma dt = 1.09 (median; 1.8 at the worst) at 0.125, against
+#: the leap-frog bound gamma dt < 2 that contacts beside it tighten (2 gamma dt + omega^2 dt^2 < 4,
+#: see Simulation.stability); at 0.1 the bulk keeps 2 gamma dt <= 2.9 and only fluid in a gap
+#: between disks needs the sub-steps (measured at N = 4e4, c = 0.3).
+CFL_VISCOUS = 0.1
 CFL_FORCE = 0.25
 CONTACT = 0.1             # dt <= 0.1 t*: the spline contacts (14) of proppant (omega t* = 2 pi)
 
@@ -91,9 +96,11 @@ def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
 def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
     """Stability limits of the explicit step (each a maximal dt).
 
-    ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.125 h_eff^2 / nu``;
+    ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.1 h_eff^2 / nu``;
     ``force``: ``0.25 sqrt(h_eff / g)`` for the body force; ``contact``: ``0.1 t*`` for the
     spline contacts (14) of proppant members (leap-frog is unstable at ``dt > t*/pi``).
+    These hold for a regular neighbourhood; where contacts and viscosity add up beyond them
+    (fluid squeezed between disks) the run sub-steps (:meth:`refsim.simulation.Simulation.stability`).
     """
     h = par["h_eff"]
     lim = {"sound": CFL_SOUND * h / (par["v_s"] + v_max),
