@@ -401,3 +401,60 @@ def mean_std_over_seeds(values):
     if v.ndim == 1:
         return SeedStats(float(mean), float(std), n)
     return SeedStats(mean, std, n)
+
+
+class ResolutionFit(NamedTuple):
+    """Extrapolation ``mu(R/a) = mu_inf + b (a/R)`` of :func:`fit_resolution`."""
+    mu_inf: float
+    mu_inf_err: float
+    ci: tuple
+    b: float
+    b_err: float
+    chi2_dof: float
+    points: int
+    confidence: float
+
+
+def fit_resolution(r_over_a, mu, mu_err, confidence=0.95):
+    """Fit the approach of a measured quantity to the continuum, ``mu = mu_inf + b (a/R)``.
+
+    The resolution error of a disk of radius R drawn from particles of spacing a is taken as
+    linear in ``a/R``: the disk's effective (hydrodynamic) radius is ``R + delta a`` with a
+    fixed ``delta``, and mu_rel depends on c through the area ``pi (R + delta a)^2``, so to first
+    order ``mu_rel(R/a) - mu_rel(inf)`` is proportional to ``a/R``.  Weighted least squares with
+    weights ``1 / mu_err^2``; the covariance is scaled by ``chi2/dof`` when that exceeds 1 (the
+    scatter about the line is then larger than the error bars say), and the interval uses the
+    Student t quantile with ``points - 2`` dof (normal for two points, exact line).
+
+    Parameters
+    ----------
+    r_over_a, mu, mu_err : array_like, at least 2 distinct R/a; mu_err > 0.
+
+    Returns
+    -------
+    ResolutionFit
+    """
+    x = 1.0 / _series("r_over_a", r_over_a)
+    y = _series("mu", mu)
+    s = _series("mu_err", mu_err)
+    if not (x.shape == y.shape == s.shape):
+        raise ValueError(f"r_over_a, mu, mu_err must have one shape, got {x.shape}, {y.shape}, {s.shape}")
+    _positive_array("r_over_a", 1.0 / x, x.shape)
+    _positive_array("mu_err", s, x.shape)
+    if np.unique(x).size < 2:
+        raise ValueError("r_over_a must contain at least 2 distinct values")
+    n = x.size
+    X = np.stack([np.ones(n), x], axis=1)
+    wts = 1.0 / s
+    coef, *_ = np.linalg.lstsq(X * wts[:, None], y * wts, rcond=None)
+    cov = np.linalg.inv((X * wts[:, None] ** 2).T @ X)
+    dof = n - 2
+    chi2 = float(np.sum(((y - X @ coef) * wts) ** 2))
+    chi2_dof = chi2 / dof if dof > 0 else float("nan")
+    if dof > 0 and chi2_dof > 1:
+        cov = cov * chi2_dof
+    q = stats.t.ppf(0.5 + confidence / 2, dof) if dof > 0 else stats.norm.ppf(0.5 + confidence / 2)
+    se = float(np.sqrt(cov[0, 0]))
+    mu_inf = float(coef[0])
+    return ResolutionFit(mu_inf, se, (mu_inf - q * se, mu_inf + q * se), float(coef[1]),
+                         float(np.sqrt(cov[1, 1])), chi2_dof, n, float(confidence))

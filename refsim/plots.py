@@ -89,6 +89,48 @@ def relative_viscosity(panels, path, caption=None, einstein=True, fit34=True) ->
     save(fig, path, caption)
 
 
+def resolution(panels, path, caption=None) -> None:
+    """Figure 7 as a resolution study: mu_rel against a/R (R/a on the top axis) at fixed c, with
+    the fit (34) and the 2D Einstein line (1) at that c, and each method's extrapolation to
+    a/R -> 0 (:func:`refsim.analysis.fit_resolution`) with its confidence interval.
+
+    ``panels``: list of ``(c, [(label, r_over_a, mu, std, color, fit_or_None), ...])``.
+    """
+    from .theory import einstein as _einstein, fit34 as _fit34
+    fig, axes = _figure(len(panels), size=(5.0, 4.0))
+    for ax, (c, series) in zip(axes, panels):
+        ax.axhline(float(_fit34(c)), color="k", ls="--", lw=1, label=f"fit (34): {float(_fit34(c)):.3f}")
+        ax.axhline(float(_einstein(c, dim=2)), color="k", ls=":", lw=1,
+                   label=f"Einstein 2D (1): {float(_einstein(c, dim=2)):.3f}")
+        xmax = 0.55
+        for k, (label, ra, mu, std, color, fit) in enumerate(series):
+            x = 1.0 / np.asarray(ra, float)
+            xmax = max(xmax, float(np.max(x)) * 1.08 if len(x) else xmax)
+            ax.errorbar(x, mu, yerr=nan_to_zero(std), fmt="os"[k % 2], ms=5, capsize=3, color=color, mfc="none",
+                        label=label)
+            if fit is not None:
+                xx = np.linspace(0.0, float(np.max(x)), 50)
+                ax.plot(xx, fit.mu_inf + fit.b * xx, "-", color=color, lw=0.8, alpha=0.7)
+                ax.errorbar([0.0], [fit.mu_inf], yerr=[[fit.mu_inf - fit.ci[0]], [fit.ci[1] - fit.mu_inf]],
+                            fmt="*", ms=9, capsize=4, color=color,
+                            label=f"{label.split(',')[0]} at a/R -> 0: {fit.mu_inf:.3f} "
+                                  f"[{fit.ci[0]:.3f}, {fit.ci[1]:.3f}]")
+        ax.set(title=f"c = {c:g}", xlabel="a / R (lattice spacing / disk radius)",
+               ylabel=r"$\mu_s(c)/\mu_s(0)$", xlim=(-0.02, xmax))
+        top = ax.secondary_xaxis("top", functions=(lambda v: 1.0 / np.maximum(v, 1e-9),
+                                                    lambda v: 1.0 / np.maximum(v, 1e-9)))
+        top.set_xticks([2, 3, 4, 5, 7, 10, 20])
+        top.set_xlabel("R / a")
+        ax.legend(fontsize=7)
+    save(fig, path, caption)
+
+
+def nan_to_zero(x):
+    """Error bars with NaN (one seed) drawn as none."""
+    x = np.asarray(x, float)
+    return np.where(np.isfinite(x), x, 0.0)
+
+
 def snapshots(panels, path, caption=None) -> None:
     """Figures 2 and 3: particle positions, fluid vs proppant members (and walls).
 

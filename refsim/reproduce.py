@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import sys
 from pathlib import Path
 
@@ -53,6 +54,17 @@ PRESETS = {
         "fig7_seeds": 1,
         "snapshot_concentrations": [0.15, 0.3],
         "snapshot_steps": {"pd": 50, "sph": 0},
+    },
+    "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
+        "methods": ["pd", "sph"],
+        # R/a = R/w sqrt(N) = 2, 3, 4, 5, 7, 10 (the paper's N = 4e4 is R/a = 10)
+        "resolution_particles": {"sph": [1600, 3600, 6400, 10000, 19600, 40000],
+                                 "pd": [1600, 3600, 6400, 10000]},
+        "seeds": 3,
+        "concentrations": [0.0, 0.15, 0.3],
+        "rtol": None,                   # the runs' default stopping rule (rtol 0.03)
+        "max_time": None,
+        "init": None,
     },
 }
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots")
@@ -188,7 +200,7 @@ def fig6(p, out, stream=None, **executor):
               file=stream)
         panels_series.append((f"{_name(m)}, mean $\\pm$ std over {K} seeds",
                               [r["c_placed"] for r in sel], [r["mu_rel"] for r in sel],
-                              _nan0([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], plots.COLORS.get(m, f"C{k}")))
+                              plots.nan_to_zero([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], plots.COLORS.get(m, f"C{k}")))
     plots.relative_viscosity([("", panels_series)], Path(out) / "fig6.png",
                              f"Figure 6: relative viscosity, N = {p['particles']}, {K} seeds"
                              + _caveat(executor))
@@ -197,14 +209,97 @@ def fig6(p, out, stream=None, **executor):
     return table
 
 
-def _nan0(x):
-    x = np.asarray(x, float)
-    return np.where(np.isfinite(x), x, 0.0)
+def resolution_folder(out, method, n) -> Path:
+    """The sweep folder of one (method, N) point of the resolution study: ``DIR/<method>_N<N>``."""
+    return Path(out) / f"{method}_N{n}"
 
 
-def fig7(p, out, **executor):
+def fig7_resolution(p, out, existing=False, stream=None, **executor):
+    """Figure 7 as a resolution study: mu_rel(c) against R/a, one sweep folder per (method, N)
+    (:func:`resolution_folder`), the approach to R/a -> inf fitted by
+    :func:`refsim.analysis.fit_resolution`.  ``existing``: run nothing, draw the finished runs.
+
+    Writes ``fig7_resolution.png`` and ``fig7_resolution.csv`` (rows ``point``: mean +- std over
+    seeds and the standard error of the mean per (method, N, c); rows ``fit``: mu_inf with its
+    confidence interval) and prints the table."""
+    from .analysis import fit_resolution
+    from .theory import einstein, fit34
+    stream = stream or sys.stdout
+    run = {k: p[k] for k in _sweep.RUN_FIELDS if p.get(k) is not None}
+    failures = executor.pop("failures", None)
+    points = []          # (method, n, R/a, row)
+    for m in p["methods"]:
+        for n in sorted(p["resolution_particles"][m], reverse=True):     # longest first
+            folder = resolution_folder(out, m, n)
+            if not existing:
+                try:
+                    _sweep.sweep([m], p["concentrations"], p["seeds"], particles=[n], out=folder, **executor, **run)
+                except _sweep.SweepError as exc:
+                    if failures is None:
+                        raise
+                    failures.append(exc)
+            if not (folder / _sweep.PLAN_FILE).exists():
+                continue
+            items = _sweep.results(folder)
+            done = [(kw, r) for kw, r in items if r is not None]
+            if not done:
+                continue
+            ra = float(done[0][1].scene["radius_ratio"]) * round(math.sqrt(n))
+            for row in _sweep.summary_rows(items):
+                if row["runs"]:
+                    points.append((m, n, ra, row))
+    table, panels = [], []
+    print("figure 7 (resolution): mu_s(c)/mu_s(0) against R/a, mean +- std over seeds (se: of the mean)",
+          file=stream)
+    print(f"{'method':<8}{'N':>7}{'R/a':>6}{'c':>6}{'runs':>5}{'mu_rel':>9}{'std':>8}{'se':>8}", file=stream)
+    for m, n, ra, r in sorted(points, key=lambda t: (t[0], t[3]["concentration"], t[1])):
+        se = r["mu_rel_std"] / math.sqrt(r["runs"]) if r["runs"] > 1 else r["mu_rel_err"]
+        r["mu_rel_se"] = se
+        if r["concentration"] > 0:
+            print(f"{_name(m):<8}{n:>7}{ra:>6.2g}{r['concentration']:>6.3g}{r['runs']:>5}{r['mu_rel']:>9.4f}"
+                  f"{r['mu_rel_std']:>8.4f}{se:>8.4f}", file=stream)
+        table.append(("point", m, n, ra, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"],
+                      r["mu_rel_std"], se, "", "", "", "", ""))
+    for c in [c for c in p["concentrations"] if c > 0]:
+        series = []
+        for k, m in enumerate(p["methods"]):
+            pts = sorted([(ra, r) for mm, n, ra, r in points if mm == m and r["concentration"] == c])
+            if not pts:
+                continue
+            ra = np.array([q[0] for q in pts])
+            mu = np.array([q[1]["mu_rel"] for q in pts])
+            std = np.array([q[1]["mu_rel_std"] for q in pts])
+            se = np.array([q[1]["mu_rel_se"] for q in pts])
+            fit = None
+            ok = np.isfinite(se) & (se > 0) & np.isfinite(mu)
+            if np.unique(ra[ok]).size >= 2:
+                fit = fit_resolution(ra[ok], mu[ok], se[ok])
+                print(f"{_name(m)} c = {c:g}: mu_rel -> {fit.mu_inf:.4f} +- {fit.mu_inf_err:.4f} "
+                      f"(95 % CI [{fit.ci[0]:.4f}, {fit.ci[1]:.4f}]) as a/R -> 0 from {fit.points} R/a "
+                      f"({ra[ok].min():g}-{ra[ok].max():g}); slope b = {fit.b:.3g} +- {fit.b_err:.2g}; "
+                      f"fit (34) {float(fit34(c)):.4f}, Einstein {float(einstein(c, dim=2)):.4f}", file=stream)
+                table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
+                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof))
+            series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
+                           plots.COLORS.get(m, f"C{k}"), fit))
+        panels.append((c, series))
+    if panels:
+        plots.resolution(panels, Path(out) / "fig7_resolution.png",
+                         "Figure 7 as a resolution study: relative viscosity against a/R (R = w/20), mean +- std "
+                         "over seeds; lines and stars: mu_inf + b a/R fitted with 1/se^2 weights, 95 % CI"
+                         + (" - SOME RUNS FAILED" if failures else ""))
+    _write_csv(Path(out) / "fig7_resolution.csv",
+               ["kind", "method", "n_particles", "r_over_a", "concentration", "c_placed", "runs", "mu_rel",
+                "mu_rel_std", "mu_rel_se", "ci_low", "ci_high", "slope_b", "slope_b_err", "chi2_dof"], table)
+    return table
+
+
+def fig7(p, out, existing=False, **executor):
     """Particle-number doubling check (figure 7): mu_rel at N (mean +- std over the seeds, squares)
-    and at 2N (circles: single runs when ``fig7_seeds`` is 1)."""
+    and at 2N (circles: single runs when ``fig7_seeds`` is 1); with the ``resolution`` preset, the
+    resolution study of :func:`fig7_resolution`."""
+    if "resolution_particles" in p:
+        return fig7_resolution(p, out, existing=existing, **executor)
     _main_sweep(p, out, **executor)
     n2, k2 = p["fig7_particles"], p["fig7_seeds"]
     _main_sweep(p, out, particles=n2, seeds=k2, folder="sweep_2N", **executor)
@@ -215,7 +310,7 @@ def fig7(p, out, **executor):
             rows = [r for r in _sweep.summary_rows(_sweep.results(Path(out) / folder)) if r["method"] == m]
             what = f"mean $\\pm$ std over {k} seeds" if k > 1 else "single run"
             series.append((f"N = {n}: {what}", [r["c_placed"] for r in rows], [r["mu_rel"] for r in rows],
-                           _nan0([r["mu_rel_std"] for r in rows]) if k > 1 else None, marker,
+                           plots.nan_to_zero([r["mu_rel_std"] for r in rows]) if k > 1 else None, marker,
                            "k" if marker == "s" else plots.COLORS.get(m, "C0")))
             table += [(m, n, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"], r["mu_rel_std"])
                       for r in rows]
@@ -260,17 +355,26 @@ def snapshots(p, out, **_):
 FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapshots": snapshots}
 
 
-def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None):
-    """Make ``figure`` (one of :data:`FIGURES` or "all") with ``PRESETS[preset]`` into ``out``."""
+def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, existing=False):
+    """Make ``figure`` (one of :data:`FIGURES` or "all") with ``PRESETS[preset]`` into ``out``.
+
+    The ``resolution`` preset makes figure 7 only (:func:`fig7_resolution`); ``existing`` draws
+    it from the finished runs without running anything (a study committed under ``studies/``)."""
     if figure not in FIGURES + ("all",):
         raise SceneError("figure", figure, f"one of {', '.join(FIGURES)}, all")
     if preset not in PRESETS:
         raise SceneError("preset", preset, f"one of {', '.join(PRESETS)}")
     p = PRESETS[preset]
+    if "resolution_particles" in p and figure != "fig7":
+        raise SceneError("figure", figure, "fig7 (the resolution preset is a study of figure 7)")
+    if existing and "resolution_particles" not in p:
+        raise SceneError("existing", existing, "the resolution preset (--resolution)")
     failures: list = []
     for f in (FIGURES if figure == "all" else (figure,)):
-        FIGURE_FUNCS[f](p, out, workers=workers, scheduler=scheduler, failures=failures)
-        print(f"wrote {Path(out) / (f + '.png')} and {Path(out) / (f + '.csv')}", file=sys.stderr)
+        kw = {"existing": existing} if f == "fig7" else {}
+        FIGURE_FUNCS[f](p, out, workers=workers, scheduler=scheduler, failures=failures, **kw)
+        name = "fig7_resolution" if "resolution_particles" in p else f
+        print(f"wrote {Path(out) / (name + '.png')} and {Path(out) / (name + '.csv')}", file=sys.stderr)
     if failures:
         raise _sweep.SweepError("; ".join(dict.fromkeys(str(e) for e in failures)))
 
@@ -283,6 +387,10 @@ def add_parser(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--quick", dest="preset", action="store_const", const="quick", help="small, fast (default)")
     g.add_argument("--full", dest="preset", action="store_const", const="full", help="the paper's sizes")
+    g.add_argument("--resolution", dest="preset", action="store_const", const="resolution",
+                   help="fig7 only: mu_rel against R/a = 2..10, one sweep per (method, N) in DIR/<method>_N<N>")
+    p.add_argument("--existing", action="store_true",
+                   help="with --resolution: draw from the finished runs in DIR, run nothing")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler")
@@ -293,7 +401,7 @@ def add_parser(sub) -> None:
 def cmd_reproduce(a) -> int:
     workers = _sweep._count(a.workers, "--workers") if a.workers else None
     try:
-        reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler)
+        reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler, existing=a.existing)
     except _sweep.SweepError as exc:
         print(f"refsim: error: {exc}", file=sys.stderr)
         return 3

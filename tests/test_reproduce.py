@@ -107,10 +107,14 @@ def test_presets_are_complete():
     keys = set(reproduce.PRESETS["quick"])
     assert set(reproduce.PRESETS["full"]) == keys
     assert reproduce.PRESETS["full"]["particles"] == 40000 and reproduce.PRESETS["full"]["fig7_particles"] == 80000
-    for p in reproduce.PRESETS.values():
+    for name in ("quick", "full"):
+        p = reproduce.PRESETS[name]
         assert 0.0 in p["concentrations"] and p["seeds"] == 5
         assert set(p["fig4_concentrations"]) <= set(p["concentrations"])
         assert set(p["fig5_concentrations"]) <= set(p["concentrations"])
+    res = reproduce.PRESETS["resolution"]      # R/a = 0.05 sqrt(N): 2, 3, 4, 5, 7, 10
+    assert [0.05 * n ** 0.5 for n in res["resolution_particles"]["sph"]] == pytest.approx([2, 3, 4, 5, 7, 10])
+    assert 0.0 in res["concentrations"] and res["seeds"] >= 3
 
 
 def test_bad_figure_and_preset_exit_2(tmp_path, capsys):

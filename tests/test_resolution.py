@@ -1,0 +1,118 @@
+"""Figure 7 as a resolution study: the extrapolation fit and `refsim reproduce fig7 --resolution`."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from refsim import plugins, reproduce, theory
+from refsim.analysis import fit_resolution
+from refsim.cli import main
+from refsim.hookspecs import hookimpl
+from refsim_analytic.method import AnalyticMethod
+
+RA = np.array([2.0, 3.0, 4.0, 5.0, 7.0, 10.0])
+
+
+def test_fit_resolution_recovers_a_line_exactly():
+    fit = fit_resolution(RA, 2.37 - 0.8 / RA, np.full(RA.size, 0.01))
+    assert fit.mu_inf == pytest.approx(2.37, abs=1e-12) and fit.b == pytest.approx(-0.8, abs=1e-12)
+    assert fit.chi2_dof == pytest.approx(0.0, abs=1e-20) and fit.points == 6
+
+
+@pytest.mark.property
+@settings(max_examples=25, deadline=None)
+@given(mu_inf=st.floats(1.0, 3.0), b=st.floats(-2.0, 2.0), sigma=st.floats(1e-3, 0.1), seed=st.integers(0, 2**31))
+def test_fit_resolution_interval_covers_the_truth_95_percent(mu_inf, b, sigma, seed):
+    """Over 200 noisy studies with the stated errors the 95 % interval covers mu_inf in at least 92 %
+    of them (binomial 2.7 sigma), and is at most 1.6 times the width the known errors give (the
+    interval is conservative by design: Student t with 4 dof, covariance scaled up when chi2/dof > 1)."""
+    rng = np.random.default_rng(seed)
+    s = sigma * (1 + RA / 10)
+    X = np.stack([np.ones(RA.size), 1 / RA], axis=1) / s[:, None]
+    known = 1.96 * math.sqrt(np.linalg.inv(X.T @ X)[0, 0])
+    hits, width = 0, []
+    for _ in range(200):
+        y = mu_inf + b / RA + s * rng.standard_normal(RA.size)
+        f = fit_resolution(RA, y, s)
+        hits += f.ci[0] <= mu_inf <= f.ci[1]
+        width.append(0.5 * (f.ci[1] - f.ci[0]))
+    assert hits / 200 >= 0.92
+    assert np.median(width) <= 1.6 * known
+
+
+def test_fit_resolution_refuses_bad_input():
+    with pytest.raises(ValueError, match="2 distinct"):
+        fit_resolution([5.0, 5.0], [1.0, 1.1], [0.1, 0.1])
+    with pytest.raises(ValueError, match="mu_err"):
+        fit_resolution([2.0, 5.0], [1.0, 1.1], [0.1, 0.0])
+
+
+# --------------------------------------------------------------------------- a method with a resolution error
+B_COARSE = -0.9      # mu_rel(c, R/a) = fit34(c) + B_COARSE * c / 0.3 * (a/R), plus 2 % seed noise
+CALLS = {"n": 0}
+
+
+class CoarseMethod(AnalyticMethod):
+    """Fit (34) approached linearly in a/R (R/a = radius_ratio sqrt(N)), with seed scatter."""
+
+    name = "coarse"
+
+    def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
+        CALLS["n"] += 1
+        res = super().run(scene)
+        ra = scene.radius_ratio * round(math.sqrt(scene.n_particles))
+        if scene.concentration > 0:
+            z = np.random.default_rng([scene.seed, scene.n_particles, round(scene.concentration * 1e6)]).standard_normal()
+            res.mu_eff *= (1 + B_COARSE * scene.concentration / 0.3 / ra / theory.fit34(scene.concentration)) \
+                * (1 + 0.02 * z)
+        if out is not None:
+            res.save(out)
+        return res
+
+
+class _Coarse:
+    @hookimpl
+    def refsim_register_methods(self):
+        return [CoarseMethod]
+
+
+def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(reproduce.PRESETS, "resolution",
+                        {**reproduce.PRESETS["resolution"], "methods": ["coarse"],
+                         "resolution_particles": {"coarse": [1600, 3600, 6400, 10000]}})
+    plugin = _Coarse()
+    plugins.register(plugin, name="test-coarse")
+    try:
+        assert main(["reproduce", "fig7", "--resolution", "--workers", "1", "--out", str(tmp_path)]) == 0
+        assert sorted(p.name for p in tmp_path.glob("coarse_N*")) == [f"coarse_N{n}" for n in (10000, 1600, 3600, 6400)]
+        out = capsys.readouterr().out
+        rows = list(csv.DictReader(open(tmp_path / "fig7_resolution.csv")))
+        fits = {float(r["concentration"]): r for r in rows if r["kind"] == "fit"}
+        for c in (0.15, 0.3):
+            f = fits[c]
+            assert float(f["ci_low"]) <= theory.fit34(c) <= float(f["ci_high"])
+            assert float(f["slope_b"]) == pytest.approx(B_COARSE * c / 0.3, abs=4 * float(f["slope_b_err"]))
+        pts = [r for r in rows if r["kind"] == "point" and float(r["concentration"]) == 0.3]
+        assert sorted(float(r["r_over_a"]) for r in pts) == [2.0, 3.0, 4.0, 5.0]
+        assert all(int(r["runs"]) == 3 for r in pts)
+        assert "as a/R -> 0" in out
+        png = (tmp_path / "fig7_resolution.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        # redraw from the finished runs: nothing runs, the same table comes out
+        (tmp_path / "fig7_resolution.csv").unlink()
+        n = CALLS["n"]
+        assert main(["reproduce", "fig7", "--resolution", "--existing", "--out", str(tmp_path)]) == 0
+        assert CALLS["n"] == n
+        assert list(csv.DictReader(open(tmp_path / "fig7_resolution.csv"))) == rows
+    finally:
+        plugins.unregister(plugin)
+
+
+def test_resolution_preset_is_only_fig7_and_existing_only_with_it(tmp_path, capsys):
+    assert main(["reproduce", "fig6", "--resolution", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "fig6", "--existing", "--out", str(tmp_path)]) == 2
+    assert not any(tmp_path.iterdir())
