@@ -44,7 +44,11 @@ def make_scene(scene=None, **fields) -> Scene:
     else:
         sc = (scene if isinstance(scene, Scene) else load_scene(scene)).replace(**given)
     sc = validate(sc, methods=list(_methods()))
-    get_method(sc.method).validate(sc)
+    method = get_method(sc.method)
+    if sc.carrier not in method.carriers:
+        raise SceneError("carrier", sc.carrier,
+                         f"{' or '.join(method.carriers)} (the carriers method {sc.method} can simulate)")
+    method.validate(sc)
     return sc
 
 

@@ -193,21 +193,23 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
                    concentration=np.pi * R ** 2 * n_p / w ** 2, rho_f=rho_f, rho_s=rho_s, m_p=m_p)
 
 
-def poiseuille_velocity(y: np.ndarray, w: float, v_max: float) -> np.ndarray:
-    """Eq. (9) with n = 1 in channel coordinates ``0 <= y <= w``: ``v_max (1 - (2y/w - 1)^2)``."""
-    eta = 2.0 * np.asarray(y) / w - 1.0
-    return v_max * np.clip(1.0 - eta ** 2, 0.0, None)
+def poiseuille_velocity(y: np.ndarray, w: float, v_max: float, n: float = 1.0) -> np.ndarray:
+    """Eq. (9) in channel coordinates ``0 <= y <= w``: ``v_max (1 - |2y/w - 1|^((n + 1)/n))``
+    (the parabola for n = 1)."""
+    eta = np.abs(2.0 * np.asarray(y) / w - 1.0)
+    return v_max * np.clip(1.0 - eta ** ((n + 1.0) / n), 0.0, None)
 
 
-def set_flow_profile(ch: Channel, v_max: float) -> None:
-    """Give fluid and bodies the stream velocity of (9), n = 1; bodies also get the local
-    vorticity ``omega = -1/2 dv/dy``.  Thermal velocities are added by the method."""
+def set_flow_profile(ch: Channel, v_max: float, n: float = 1.0) -> None:
+    """Give fluid and bodies the stream velocity of (9) (behaviour index n); bodies also get the
+    local vorticity ``omega = -1/2 dv/dy``.  Thermal velocities are added by the method."""
     st = ch.state
     fl = st.kind == FLUID
-    st.v[fl, 0] += poiseuille_velocity(st.x[fl, 1], ch.w, v_max)
+    st.v[fl, 0] += poiseuille_velocity(st.x[fl, 1], ch.w, v_max, n)
     if ch.bodies is not None:
         b = ch.bodies
         y = b.pos[:, 1]
-        b.vel[:, 0] += poiseuille_velocity(y, ch.w, v_max)
-        b.omega += 0.5 * v_max * 4.0 * (2.0 * y / ch.w - 1.0) / ch.w
+        b.vel[:, 0] += poiseuille_velocity(y, ch.w, v_max, n)
+        eta = 2.0 * y / ch.w - 1.0
+        b.omega += 0.5 * v_max * (n + 1.0) / n * np.sign(eta) * np.abs(eta) ** (1.0 / n) * 2.0 / ch.w
         b.place(st, ch.box)

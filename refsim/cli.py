@@ -37,9 +37,13 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
         if old != json.loads(json.dumps(scene.to_dict())):
             raise SceneError("out", str(out), "a folder without another scene's result "
                              "(use --overwrite to replace it, or choose another --out)")
-    if (out / "checkpoint.pkl").exists():
+    from .runner import CHECKPOINT, LEGACY_CHECKPOINT
+    if (out / CHECKPOINT).exists():
         raise SceneError("out", str(out), "a folder without a stopped run "
                          "(continue it with `refsim run --resume DIR`, or --overwrite)")
+    if (out / LEGACY_CHECKPOINT).exists():
+        raise SceneError("out", str(out), f"a folder without the {LEGACY_CHECKPOINT} of an older refsim "
+                         "(which cannot be resumed: delete it, or --overwrite)")
 
 
 def _progress_printer(stream=sys.stderr, every: float = 10.0):
@@ -80,7 +84,16 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
                    "`refsim run --rtol R` also plans N, dt and the window from it")
     p.add_argument("--max-time", type=float, dest="max_time", help=f"cap on simulated time of {what}")
     p.add_argument("--init", choices=list(INITS), help="start profile")
+    p.add_argument("--start-mu-rel", type=float, dest="start_mu_rel", metavar="MU_REL",
+                   help="with --init suspension: start from the Poiseuille profile of this mu_s/mu_f "
+                        "(e.g. measured at a coarser N) instead of fit (34)")
     p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
+    from .scene import CARRIERS
+    p.add_argument("--carrier", choices=list(CARRIERS), help="carrier rheology (8) (default newtonian)")
+    p.add_argument("--behavior-index", type=float, dest="behavior_index", metavar="N",
+                   help="behaviour index n of a power-law carrier (8)")
+    p.add_argument("--consistency", type=float, metavar="M",
+                   help="consistency M of a power-law carrier (8) (default: the wall viscosity of the Newtonian one)")
 
 
 def _add_run(sub):
@@ -118,7 +131,8 @@ def cmd_run(a) -> int:
             raise UsageError("--out", None, "an output folder (refsim run ... --out DIR)")
         fields = {k: getattr(a, k) for k in ("method", "concentration", "n_particles", "seed", "steps", "time",
                                              "until_steady", "rtol", "max_time", "init", "profile_every",
-                                             "body_force", "dt", "dt_factor")}
+                                             "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
+                                             "behavior_index", "consistency")}
         if a.rtol is not None and a.steps is None and a.time is None:
             from .plan import describe, plan_fields
             plan, fields = plan_fields(a.scene, **fields)

@@ -109,6 +109,9 @@ class Method(ABC):
 
     name: ClassVar[str]
     description: ClassVar[str] = ""
+    #: carrier rheologies (:data:`refsim.scene.CARRIERS`) the method can simulate; a scene with
+    #: another is refused by :func:`refsim.make_scene` before any work
+    carriers: ClassVar[tuple] = ("newtonian",)
 
     def validate(self, scene) -> None:
         """Raise :class:`refsim.scene.SceneError` for a scene this method cannot run."""

@@ -125,6 +125,29 @@ def resolution(panels, path, caption=None) -> None:
     save(fig, path, caption)
 
 
+def power_law(profiles, fluxes, path, caption=None) -> None:
+    """Power-law carrier: v/v_m against y/w (markers) with (9) (lines); ln v_av against ln f_p with
+    (10) and the fit of (13).  ``profiles``: ``[(n, y/w, v/v_m, exact/v_m)]``; ``fluxes``:
+    ``[(n, f_p, v_av, exact, fit_or_None)]``."""
+    fig, (a1, a2) = _figure(2)
+    for k, (n, y, v, e) in enumerate(profiles):
+        col = f"C{k}"
+        a1.plot(y, v, "o", ms=3, color=col, mfc="none", label=f"SPH, n = {n:g}")
+        a1.plot(y, e, "-", lw=1, color=col)
+    a1.set(xlabel="y / w", ylabel="v / v_m of (9)", title="profiles; lines: (9)")
+    a1.legend(fontsize=7)
+    for k, (n, f, v, e, fit) in enumerate(fluxes):
+        col = f"C{k}"
+        a2.plot(np.log(f), np.log(v), "o", color=col, mfc="none",
+                label=f"n = {n:g}" + (f": fit n = {fit.n:.4f} +- {fit.n_err:.4f}" if fit is not None else ""))
+        a2.plot(np.log(f), np.log(e), "-", lw=1, color=col)
+        if fit is not None:
+            a2.plot(np.log(f), fit.C + fit.A * np.log(f), ":", lw=1, color="k")
+    a2.set(xlabel="ln f_p", ylabel="ln v_av", title="(13): lines (10), dotted: fit")
+    a2.legend(fontsize=7)
+    save(fig, path, caption)
+
+
 def nan_to_zero(x):
     """Error bars with NaN (one seed) drawn as none."""
     x = np.asarray(x, float)

@@ -39,6 +39,11 @@ PRESETS = {
         "fig7_seeds": 1,
         "snapshot_concentrations": [0.15, 0.3],
         "snapshot_steps": {"pd": 50, "sph": 0},   # figure 2: after 50 PD steps; figure 3: SPH after equilibration
+        # beyond the paper: SPH with a power-law carrier (8) at c = 0 against (9)-(13); N = 900 is 30 rows
+        "powerlaw_particles": 900,
+        "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
+        "powerlaw_forces": 4,          # body forces g0 2^(n (k - 2)), k = 0..3: v_av doubles each time
+        "powerlaw_rtol": 0.01,         # the start-up transient left is rtol/4 of v_av
     },
     "full": {  # the paper's sizes, (30): N = 4e4, 5 seeds; figure 7 also at 8e4
         "methods": ["pd", "sph"],
@@ -54,6 +59,10 @@ PRESETS = {
         "fig7_seeds": 1,
         "snapshot_concentrations": [0.15, 0.3],
         "snapshot_steps": {"pd": 50, "sph": 0},
+        "powerlaw_particles": 2500,
+        "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
+        "powerlaw_forces": 4,
+        "powerlaw_rtol": 0.01,
     },
     "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
         "methods": ["pd", "sph"],
@@ -67,7 +76,7 @@ PRESETS = {
         "init": None,
     },
 }
-FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots")
+FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots", "powerlaw")
 FIRST_SEED = 0  # the seed of single-run panels (figures 2-4): sweeps use seeds 0..K-1
 NAMES = {"pd": "PD", "sph": "SPH", "analytic": "analytic"}
 
@@ -352,7 +361,74 @@ def snapshots(p, out, **_):
     return rows
 
 
-FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapshots": snapshots}
+def powerlaw(p, out, stream=None, **executor):
+    """Beyond the paper: SPH channel flow of a power-law carrier (8) at c = 0 for each behaviour index
+    of ``powerlaw_indices``, at ``powerlaw_forces`` body forces (v_av doubling from one to the next),
+    one sweep per n in ``DIR/powerlaw_n<n>``.  Draws the profiles with (9) and ln v_av against ln f_p
+    with the fit of (13), and prints n and M recovered against the prescribed ones."""
+    import refsim
+    from .analysis import fit_power_law
+    from .plugins import get_method
+    from .theory import poiseuille_profile, v_average, v_max
+    stream = stream or sys.stdout
+    failures = executor.pop("failures", None)
+    N = p["powerlaw_particles"]
+    n_side = int(round(math.sqrt(N)))
+    run = {"rtol": p["powerlaw_rtol"]}
+    profiles, fluxes, table = [], [], []
+    print(f"power-law carrier (8), SPH, c = 0, N = {N}: n and M of (13) fitted to v_av at "
+          f"{p['powerlaw_forces']} body forces", file=stream)
+    print(f"{'n':>6}{'n_fit':>9}{'+-':>7}{'M':>11}{'M_fit':>11}{'+-':>9}{'rms(9)/v_m':>12}{'v_av/(10)-1':>13}",
+          file=stream)
+    for n in p["powerlaw_indices"]:
+        base = refsim.make_scene(method="sph", n_particles=N, carrier="power-law", behavior_index=n)
+        par = get_method("sph").parameters(base)
+        M, g0 = float(f"{par['consistency']:.12g}"), par["g0"]
+        forces = [float(f"{g0 * 2.0 ** (n * (k - (p['powerlaw_forces'] // 2))):.12g}")
+                  for k in range(p["powerlaw_forces"])]
+        folder = Path(out) / f"powerlaw_n{n:g}"
+        try:
+            _sweep.sweep(["sph"], [0.0], 1, particles=[N], body_forces=forces, out=folder, carrier="power-law",
+                         behavior_index=n, consistency=M, n_layers=n_side, **executor, **run)
+        except _sweep.SweepError as exc:
+            if failures is None:
+                raise
+            failures.append(exc)
+        done = [r for _, r in _sweep.results(folder) if r is not None]
+        if len(done) < 2:
+            continue
+        done.sort(key=lambda r: r.f_p)
+        w = done[0].channel_width
+        f_p = np.array([r.f_p for r in done])
+        v = np.array([r.v_av for r in done])
+        exact = np.array([v_average(f, w, M, n) for f in f_p])
+        fit = fit_power_law(f_p, v, w) if len(done) >= 3 else None
+        ref = min(done, key=lambda r: abs(r.f_p - done[0].density * g0))
+        y = np.asarray(ref.profile["y"])
+        vp = np.asarray(ref.profile["v"])
+        vm = float(v_max(ref.f_p, w, M, n))
+        ve = poiseuille_profile(y - w / 2, w, ref.f_p, M, n)
+        rms = float(np.sqrt(np.mean((vp - ve) ** 2)) / vm)
+        dev = float(np.max(np.abs(v / exact - 1)))
+        if fit is not None:
+            print(f"{n:>6.3g}{fit.n:>9.4f}{fit.n_err:>7.4f}{M:>11.5g}{fit.M:>11.5g}{fit.M_err:>9.2g}{rms:>12.4f}"
+                  f"{dev:>13.4f}", file=stream)
+            table.append(("fit", n, M, "", "", "", "", fit.n, fit.n_err, fit.M, fit.M_err, rms, dev))
+        profiles.append((n, y / w, vp / vm, ve / vm))
+        fluxes.append((n, f_p, v, exact, fit))
+        table += [("profile", n, M, ref.f_p, yi / w, vi, ei, "", "", "", "", "", "") for yi, vi, ei in zip(y, vp, ve)]
+        table += [("flux", n, M, f, "", vv, ee, "", "", "", "", "", "") for f, vv, ee in zip(f_p, v, exact)]
+    if profiles:
+        plots.power_law(profiles, fluxes, Path(out) / "powerlaw.png",
+                        f"Power-law carrier (8) in SPH, c = 0, N = {N}: profiles against (9) (lines) and v_av "
+                        "against f_p with the fit of (13)" + (" - SOME RUNS FAILED" if failures else ""))
+    _write_csv(Path(out) / "powerlaw.csv", ["kind", "behavior_index", "consistency", "f_p", "y_over_w", "v",
+                                            "exact", "n_fit", "n_fit_err", "M_fit", "M_fit_err", "rms_profile",
+                                            "max_v_av_deviation"], table)
+    return table
+
+
+FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapshots": snapshots, "powerlaw": powerlaw}
 
 
 def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, existing=False):

@@ -8,11 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
+from . import checkpoint as _ck
 from .observers import COMVelocity, ProppantSpread, VelocityProfile
 from .result import Result
-from .storage import atomic_pickle, load_pickle
+from .storage import temp_files
 
-CHECKPOINT = "checkpoint.pkl"
+#: the checkpoint of a stopped run in its folder (data only, :mod:`refsim.checkpoint`)
+CHECKPOINT = "checkpoint.npz"
+#: the pickled checkpoint of refsim before the data-only format: never read, refused by name
+LEGACY_CHECKPOINT = "checkpoint.pkl"
 
 
 def _version() -> str:
@@ -21,7 +25,8 @@ def _version() -> str:
 
 
 class Run:
-    """A simulation with its observers and stopping rule; picklable as a checkpoint.
+    """A simulation with its observers and stopping rule; saved as a data-only checkpoint
+    (:meth:`save_checkpoint`, :func:`load_checkpoint`).
 
     The stopping rule is one of: a fixed number of steps (``scene.steps`` or
     ``scene.time / dt``), or *until steady*: the run is checked every ``check_every``
@@ -166,7 +171,9 @@ class Run:
         return self
 
     def save_checkpoint(self, folder) -> None:
-        atomic_pickle(Path(folder) / CHECKPOINT, self)
+        """Write ``folder/checkpoint.npz`` atomically (:mod:`refsim.checkpoint`)."""
+        _ck.save(Path(folder) / CHECKPOINT, self, self.scene, step=int(self.sim.step_count),
+                 time=float(self.sim.time), done=bool(self.done))
 
     # ---------------------------------------------------------------------------
     def result(self) -> Result:
@@ -237,16 +244,91 @@ def finish(run: Run, *, progress=None, out=None, checkpoint_every=None, checkpoi
         ck = Path(out) / CHECKPOINT
         if ck.exists():
             ck.unlink()
+        _remove_checkpoint_temps(out)
     return res
 
 
-def load_checkpoint(out) -> Run:
-    """The :class:`Run` saved in ``out/checkpoint.pkl``."""
-    ck = Path(out) / CHECKPOINT
-    if not ck.exists():
-        from .scene import SceneError
+def _remove_checkpoint_temps(out) -> None:
+    """Remove temporary checkpoint files a kill inside a checkpoint write left in ``out``."""
+    for tmp in temp_files(Path(out) / CHECKPOINT):
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def load_checkpoint(out, method=None, scene=None) -> Run:
+    """The :class:`Run` saved in ``out/checkpoint.npz``, ready to continue.
+
+    The file is read and verified without running anything from it (:func:`refsim.checkpoint.read`);
+    the run is then built from its scene exactly as a fresh run is (:func:`start_run`, with
+    ``method``, default the installed method the scene names) and its dynamic state (particles,
+    bodies, neighbour pairs, force-model state, clock, observers, random generator, ...) is
+    overwritten from the checkpoint (:func:`refsim.checkpoint.restore`).  ``scene``: the scene the
+    caller expects; a checkpoint of another scene is refused.  Raises
+    :class:`refsim.checkpoint.CheckpointError` (a :class:`SceneError`) for a missing, damaged,
+    foreign or mismatched checkpoint.
+    """
+    from .scene import SceneError
+    out = Path(out)
+    ck_path = out / CHECKPOINT
+    if not ck_path.exists():
+        if (out / LEGACY_CHECKPOINT).exists():
+            raise _ck.CheckpointError(out / LEGACY_CHECKPOINT, "a pickled checkpoint of an older refsim, "
+                                      "which refsim no longer loads (a pickle can run any code); delete it "
+                                      "and start the run again")
         raise SceneError("resume", str(out), f"a folder holding {CHECKPOINT} of a stopped run")
-    return load_pickle(ck)
+    ck = _ck.read(ck_path)
+    if scene is not None and _ck.scene_hash(scene) != ck.scene_hash:
+        raise _ck.CheckpointError(ck_path, "a checkpoint of another scene")
+    _check_folder_scene(out, ck)
+    from .plugins import get_method
+    method = get_method(ck.scene.method if method is None else method)
+    if method.name != ck.scene.method:
+        raise _ck.CheckpointError(ck_path, f"a checkpoint of method {ck.scene.method!r}, not {method.name!r}")
+    fresh = start_run(method, ck.scene)
+    shapes = _fixed_shapes(fresh)
+    run = _ck.restore(ck, fresh)
+    _check_restored(run, shapes, ck_path)
+    return run
+
+
+def _check_folder_scene(out: Path, ck) -> None:
+    """A folder whose result.json is of another scene than its checkpoint mixes two runs: refused."""
+    res = out / "result.json"
+    if not res.exists():
+        return
+    try:
+        from .storage import read_json
+        old = read_json(res).get("scene")
+    except (OSError, ValueError, AttributeError):
+        return
+    if old is not None and _ck.scene_hash(old) != ck.scene_hash:
+        raise _ck.CheckpointError(ck.path, "a checkpoint of another scene than the result.json beside it")
+
+
+def _fixed_shapes(run: Run) -> dict:
+    sim = run.sim
+    arrays = {f"state.{k}": getattr(sim.state, k) for k in ("x", "v", "m", "kind", "fixed", "body", "f")}
+    if sim.bodies is not None:
+        arrays.update({f"bodies.{k}": getattr(sim.bodies, k) for k in
+                       ("members", "owner", "offsets", "pos", "vel", "angle", "omega", "mass", "inertia", "radius")})
+    return {k: (a.shape, a.dtype) for k, a in arrays.items()}
+
+
+def _check_restored(run: Run, shapes: dict, path) -> None:
+    """The particle and body arrays keep the shapes of the fresh build; pair indices are in range."""
+    restored = _fixed_shapes(run)
+    for k, s in shapes.items():
+        if restored.get(k) != s:
+            raise _ck.CheckpointError(path, f"{k} of shape {restored.get(k, ('?',))[0]} where the scene "
+                                      f"builds {s[0]}")
+    sim = run.sim
+    pairs, n = sim.nlist.pairs, sim.state.n
+    if pairs is not None and len(pairs) and max(int(pairs.i.max()), int(pairs.j.max())) >= n:
+        raise _ck.CheckpointError(path, "neighbour pairs out of range")
+    if not (isinstance(sim.step_count, int) and 0 <= sim.step_count):
+        raise _ck.CheckpointError(path, f"step count {sim.step_count!r}")
 
 
 def resume_run(run: Run, *, out=None, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
@@ -254,7 +336,10 @@ def resume_run(run: Run, *, out=None, progress=None, checkpoint_every=None, chec
                   checkpoint_seconds=checkpoint_seconds)
 
 
-def resume(out, *, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
-    """Continue a stopped run from ``out/checkpoint.pkl``; the result equals an uninterrupted run's."""
-    return resume_run(load_checkpoint(out), out=out, progress=progress, checkpoint_every=checkpoint_every,
+def resume(out, *, progress=None, checkpoint_every=None, checkpoint_seconds=None, method=None,
+           scene=None) -> Result:
+    """Continue a stopped run from ``out/checkpoint.npz``; the result equals an uninterrupted run's."""
+    run = load_checkpoint(out, method=method, scene=scene)
+    _remove_checkpoint_temps(out)
+    return resume_run(run, out=out, progress=progress, checkpoint_every=checkpoint_every,
                       checkpoint_seconds=checkpoint_seconds)

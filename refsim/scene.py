@@ -20,6 +20,8 @@ class SceneError(ValueError):
 
 
 INITS = ("poiseuille", "rest", "suspension")
+#: the carrier fluid's rheology (8): Newtonian, or power law mu = M gamma_dot^(n - 1)
+CARRIERS = ("newtonian", "power-law")
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,18 @@ class Scene:
         Explicit proppant centres (overrides the random placement; c follows from it).
     viscosity_model : {"fit34", "einstein"}
         Suspension viscosity model used by the analytic method and the ``suspension`` start.
+    start_mu_rel : float, optional
+        With ``init = "suspension"``: the relative viscosity mu_s / mu_f whose Poiseuille profile
+        the run starts from, instead of ``viscosity_model``'s (e.g. mu_rel measured at a coarser
+        R/a); methods then bound the start-up transient by a smaller initial mismatch.
+    carrier : {"newtonian", "power-law"}
+        Rheology of the carrier fluid: Newtonian (the paper's), or the power law (8)
+        ``mu = M gamma_dot^(n - 1)`` (methods that prescribe a viscosity: SPH, analytic at c = 0).
+    behavior_index : float
+        n of (8) for ``carrier = "power-law"`` (1 = Newtonian), 0.3 <= n <= 2.
+    consistency : float, optional
+        M of (8) for ``carrier = "power-law"``; the method's default makes the wall viscosity
+        equal the Newtonian one at the default body force.
     """
 
     method: str = "pd"
@@ -88,6 +102,10 @@ class Scene:
     n_layers: int = 20
     proppant: tuple | None = None
     viscosity_model: str = "fit34"
+    start_mu_rel: float | None = None
+    carrier: str = "newtonian"
+    behavior_index: float = 1.0
+    consistency: float | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -148,7 +166,17 @@ def validate(scene: Scene, methods=None) -> Scene:
         radius_ratio=_num("radius_ratio", s.radius_ratio, 0.0, 0.25, lo_open=True),
         density_ratio=_num("density_ratio", s.density_ratio, 0.0, 100.0, lo_open=True),
         n_layers=_num("n_layers", s.n_layers, 2, 1000, integer=True),
+        start_mu_rel=_num("start_mu_rel", s.start_mu_rel, 1.0, 100.0, optional=True),
+        behavior_index=_num("behavior_index", s.behavior_index, 0.3, 2.0),
+        consistency=_num("consistency", s.consistency, 0.0, 1e6, lo_open=True, optional=True),
     )
+    if s.carrier not in CARRIERS:
+        raise SceneError("carrier", s.carrier, f"one of {', '.join(CARRIERS)}")
+    if s.carrier == "newtonian" and (kw["behavior_index"] != 1.0 or kw["consistency"] is not None):
+        field = "behavior_index" if kw["behavior_index"] != 1.0 else "consistency"
+        raise SceneError(field, getattr(s, field), 'only with carrier = "power-law" (the Newtonian carrier has n = 1)')
+    if s.start_mu_rel is not None and s.init != "suspension":
+        raise SceneError("start_mu_rel", s.start_mu_rel, "only with init = suspension (the start it sets)")
     if not isinstance(s.until_steady, bool):
         raise SceneError("until_steady", s.until_steady, "true or false")
     if s.steps is not None and s.time is not None:

@@ -4,21 +4,28 @@ from __future__ import annotations
 import io
 import json
 import os
-import pickle
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+def temp_files(path) -> list[Path]:
+    """The temporary files :func:`atomic_write` makes for ``path`` (left behind only by a kill)."""
+    path = Path(path)
+    return sorted(path.parent.glob(f".{path.name}.*.tmp"))
+
+
+def atomic_write(path, write) -> None:
+    """Create ``path`` atomically: ``write(fh)`` fills a temporary file in the same folder, which is
+    fsynced and renamed over ``path`` (then the folder is fsynced).  A kill at any moment leaves
+    the old file or the new one, never a mix (at worst a stray ``.NAME.*.tmp``, see :func:`temp_files`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -28,6 +35,21 @@ def atomic_write_bytes(path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+    try:  # make the rename itself durable
+        dfd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:
+        pass
+    finally:
+        os.close(dfd)
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    atomic_write(path, lambda fh: fh.write(data))
 
 
 def _default(o):
@@ -62,15 +84,6 @@ def atomic_write_npz(path, **arrays) -> None:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
-
-
-def atomic_pickle(path, obj) -> None:
-    atomic_write_bytes(path, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
-
-
-def load_pickle(path):
-    with open(path, "rb") as fh:
-        return pickle.load(fh)
 
 
 def read_json(path):

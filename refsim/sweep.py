@@ -36,11 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from .scene import SceneError
-from .storage import atomic_write_bytes, atomic_write_json, load_pickle, read_json
+from .storage import atomic_write_bytes, atomic_write_json, read_json
 
 PLAN_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
 #: Scene fields a sweep passes through unchanged to every run.
-RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor", "viscosity_model")
+RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor", "viscosity_model",
+              "start_mu_rel", "carrier", "behavior_index", "consistency", "n_layers")
 COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
            "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
            "c_placed", "channel_width", "f_p")
@@ -154,8 +155,18 @@ def _plan_difference(old, new) -> str:
     return "; ".join(diff) or "a different plan"
 
 
+def plan_grows(old: dict, new: dict) -> bool:
+    """True if ``new`` holds every run of ``old`` with the same run fields (more seeds, concentrations,
+    particle numbers, body forces or methods): the sweep then grows in place, its runs kept."""
+    if old.get("fields") != new.get("fields"):
+        return False
+    return all({json.dumps(v) for v in old.get(k, [])} <= {json.dumps(v) for v in new.get(k, [])}
+               for k in ("methods", "concentrations", "seeds", "particles", "body_forces"))
+
+
 def check_folder(out, plan, overwrite=False) -> None:
-    """Refuse a folder that holds another plan (unless ``overwrite``) or non-sweep files."""
+    """Refuse a folder that holds another plan (unless ``overwrite``) or non-sweep files; a plan that
+    only adds runs to the one there (:func:`plan_grows`) is accepted."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SceneError("out", str(out), "a folder (a file of that name exists)")
@@ -170,9 +181,9 @@ def check_folder(out, plan, overwrite=False) -> None:
         old = read_json(pf)["plan"]
     except (OSError, ValueError, KeyError):
         raise SceneError("out", str(out), f"a sweep folder with a readable {PLAN_FILE} (or --overwrite)") from None
-    if old != plan:
-        raise SceneError("out", str(out), "a folder of the same sweep plan (" + _plan_difference(old, plan)
-                         + "); use --overwrite to replace it, or choose another --out")
+    if old != plan and not plan_grows(old, plan):
+        raise SceneError("out", str(out), "a folder of the same sweep plan, or of one it extends ("
+                         + _plan_difference(old, plan) + "); use --overwrite to replace it, or choose another --out")
 
 
 # --------------------------------------------------------------------------- one run
@@ -204,7 +215,8 @@ def _run_one(kw, folder):
     ck = folder / CHECKPOINT
     if ck.exists():
         try:
-            same = json.loads(json.dumps(load_pickle(ck).scene.to_dict())) == _scene_dict(kw)
+            from .checkpoint import read
+            same = json.loads(json.dumps(read(ck).scene.to_dict())) == _scene_dict(kw)
         except Exception:  # unreadable checkpoint: start afresh
             same = False
         if same:
@@ -289,7 +301,8 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
         True: one line per finished run on stderr; a callable gets ``(done, total, key, result_or_exc)``.
     **fields
         Run options shared by every run: ``steps``, ``time``, ``until_steady``, ``rtol``,
-        ``max_time``, ``init``, ``dt_factor``, ``viscosity_model``.
+        ``max_time``, ``init``, ``dt_factor``, ``viscosity_model``, ``start_mu_rel``, ``carrier``,
+        ``behavior_index``, ``consistency``, ``n_layers``.
 
     Raises
     ------

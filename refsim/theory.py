@@ -150,6 +150,33 @@ def einstein(c, dim=2):
     return _out(1 + beta * _in_range("c", c, 0.0, 1.0))
 
 
+def relative_viscosity(c, model: str = "fit34"):
+    """mu_s(c) / mu_s(0) by the 2D Einstein line (1) (``"einstein"``) or the fit (34) (``"fit34"``)."""
+    if model == "einstein":
+        return einstein(c, dim=2)
+    if model == "fit34":
+        return fit34(c)
+    raise ValueError(f"viscosity model must be 'fit34' or 'einstein', got {model!r}")
+
+
+def start_relative_viscosity(scene, c) -> float:
+    """The mu_s / mu_f of the ``suspension`` start profile: ``scene.start_mu_rel`` when given (e.g. the
+    value measured at a coarser R/a), else the scene's ``viscosity_model`` at c."""
+    if getattr(scene, "start_mu_rel", None) is not None:
+        return float(scene.start_mu_rel)
+    return float(relative_viscosity(c, scene.viscosity_model))
+
+
+def wall_matched_consistency(mu0, f_p, w, n):
+    """The consistency M of (8) whose wall viscosity equals ``mu0`` at driving force ``f_p``.
+
+    The wall stress of channel flow is ``tau_w = f_p w / 2`` for every rheology (6), so with
+    ``gamma_N = tau_w / mu0`` (the Newtonian wall shear rate) ``M = mu0 gamma_N^(1 - n)`` gives
+    ``M gamma_w^(n - 1) = mu0`` at the wall: Reynolds and Mach numbers stay the Newtonian ones."""
+    mu0, f_p, w, n = (_positive(k, v) for k, v in (("mu0", mu0), ("f_p", f_p), ("w", w), ("n", n)))
+    return _out(mu0 * (0.5 * f_p * w / mu0) ** (1.0 - n))
+
+
 def fit34(c, k=28.5):
     """The paper's fit of the relative viscosity, eq. (34): 1 + 2c + k c^3 (k = 28.5), 0 <= c <= 1."""
     c = _in_range("c", c, 0.0, 1.0)

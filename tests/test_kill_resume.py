@@ -39,14 +39,14 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path):
                              stderr=subprocess.DEVNULL)
         # wait for the first checkpoint, then kill at a random later moment
         t0 = time.time()
-        while not (out / "checkpoint.pkl").exists() and p.poll() is None and time.time() - t0 < 120:
+        while not (out / "checkpoint.npz").exists() and p.poll() is None and time.time() - t0 < 120:
             time.sleep(0.02)
         time.sleep(rng.uniform(0.0, 1.0))
         if p.poll() is None:
             os.kill(p.pid, signal.SIGKILL)
         p.wait()
         if not (out / "result.json").exists():
-            assert (out / "checkpoint.pkl").exists()
+            assert (out / "checkpoint.npz").exists()
             res = refsim_cli(["-m", "refsim.cli", "run", "--resume", str(out), "--quiet"])
             assert res.returncode == 0, res.stderr
         r1, s1 = load(out)
@@ -55,5 +55,5 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path):
             assert r1[k] == r0[k], k
         for k in s0:
             np.testing.assert_array_equal(s1[k], s0[k])
-        assert not (out / "checkpoint.pkl").exists()
+        assert not (out / "checkpoint.npz").exists()
         assert not [f for f in os.listdir(out) if f.endswith(".tmp")]

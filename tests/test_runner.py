@@ -60,7 +60,7 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch):
         run.advance(checkpoint_dir=tmp_path, checkpoint_every=200)
     monkeypatch.setattr(Simulation, "run", orig)
     assert (tmp_path / runner.CHECKPOINT).exists()
-    back = runner.load_checkpoint(tmp_path)
+    back = runner.load_checkpoint(tmp_path, method=Toy())   # not installed: the caller names it
     assert back.sim.step_count == 400
     res = runner.resume_run(back, out=tmp_path)
     assert res.steps == ref.steps == 600

@@ -195,6 +195,10 @@ def test_total_momentum_conserved_in_a_periodic_box(seed, n, c, jitter, shear):
     dt = 0.5 * min(P.dt_limits(par, proppant=True).values())
     sim = Simulation(ch.state, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, skin=0.3 * par["a"])
     sim.watch_every = 10**9
+    # the jittered lattice can start a fluid particle deep in a member's contact (14): sub-step where
+    # the local bound says so (found by Hypothesis: seed 2147483646, n 100, c 0.15, jitter 0.19 gave
+    # omega dt = 7.5 at the start and NaN by step 17 without it); sub-steps conserve momentum too
+    sim.stability_every = 1
     p0 = sim.momentum()
     scale = float(np.sum(ch.state.m[:, None] * np.abs(ch.state.v)))
     sim.run(40)

@@ -199,7 +199,7 @@ def test_a_run_with_a_checkpoint_continues_from_it(tmp_path):
     (tmp_path / "half" / ".result.json.x.tmp").write_text("{")
     res = sw.run_one(kw, str(tmp_path / "half"))
     assert res.steps == 80 and res.v_av == whole.v_av and res.mu_eff == whole.mu_eff
-    assert not list((tmp_path / "half").glob("*.tmp")) and not (tmp_path / "half" / "checkpoint.pkl").exists()
+    assert not list((tmp_path / "half").glob("*.tmp")) and not (tmp_path / "half" / "checkpoint.npz").exists()
     assert sw.load_done(tmp_path / "half", json.loads(json.dumps(refsim.make_scene(**kw).to_dict())))
 
 
@@ -246,7 +246,7 @@ def test_sweep_killed_at_random_moments_resumes_to_the_same_numbers(tmp_path, me
                   for k in sw.plan_scenes(plan))
     assert sorted(p.name for p in (out / "runs").iterdir()) == keys
     assert all(res is not None for _, res in sw.results(out))
-    assert not list(out.rglob("*.tmp")) and not list(out.rglob("checkpoint.pkl"))
+    assert not list(out.rglob("*.tmp")) and not list(out.rglob("checkpoint.npz"))
     assert read_csv(out / "summary.csv") == read_csv(tmp_path / "ref" / "summary.csv")  # no timings in it
 
 
@@ -321,6 +321,24 @@ def test_a_different_plan_in_the_same_folder_is_refused(tmp_path, capsys):
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     assert main(base[:-3] + ["--out", str(other), "--concentrations", "0,0.2"]) == 2   # not a sweep folder
+
+
+def test_a_sweep_grows_in_place_keeping_its_runs(tmp_path, capsys):
+    """More seeds and concentrations in the same folder: only the new runs run (a study extended
+    from 3 to 5 seeds, or a committed study resumed on another machine with one more N)."""
+    out = tmp_path / "s"
+    base = ["sweep", "--method", "analytic", "--particles", "900", "--out", str(out), "--quiet"]
+    assert main(base + ["--concentrations", "0,0.1", "--seeds", "2"]) == 0
+    kept = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("result.json")}
+    assert len(kept) == 4
+    capsys.readouterr()
+    assert main(base[:-1] + ["--concentrations", "0,0.1,0.2", "--seeds", "3"]) == 0
+    assert "9 runs, 4 already done, 5 to run" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in kept} == kept
+    assert [int(r["runs"]) for r in read_csv(out / "summary.csv")] == [3, 3, 3]
+    assert sw.read_plan(out)["seeds"] == [0, 1, 2]
+    # a change of run fields is not growth
+    assert main(base + ["--concentrations", "0,0.1,0.2", "--seeds", "3", "--rtol", "0.05"]) == 2
 
 
 def test_two_sweeps_never_share_a_folder(tmp_path, capsys):

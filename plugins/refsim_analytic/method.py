@@ -22,12 +22,11 @@ N0, A0, RHO_F, NU, G0 = 4e4, 0.3, 1.0, 0.23 * 2.5 * 0.3 * np.sqrt(6.0), 2.0e-4
 
 
 def relative_viscosity(c, model: str = "fit34"):
-    """mu_s(c) / mu_s(0) by Einstein (1) in 2D or the fit (34)."""
-    if model == "einstein":
-        return theory.einstein(c, dim=2)
-    if model == "fit34":
-        return theory.fit34(c)
-    raise SceneError("viscosity_model", model, "one of fit34, einstein")
+    """mu_s(c) / mu_s(0) by Einstein (1) in 2D or the fit (34) (:func:`refsim.theory.relative_viscosity`)."""
+    try:
+        return theory.relative_viscosity(c, model)
+    except ValueError:
+        raise SceneError("viscosity_model", model, "one of fit34, einstein") from None
 
 
 class AnalyticMethod(Method):
@@ -35,6 +34,12 @@ class AnalyticMethod(Method):
 
     name = "analytic"
     description = "closed-form Poiseuille flow (9)-(12), viscosity by Einstein (1) or fit (34)"
+    carriers = ("newtonian", "power-law")
+
+    def validate(self, scene) -> None:
+        if scene.carrier == "power-law" and (scene.concentration > 0 or scene.proppant):
+            raise SceneError("carrier", scene.carrier, "newtonian when c > 0 (no closed form for a suspension "
+                             "in a power-law carrier; the power-law carrier alone, c = 0, has (9)-(10))")
 
     def build(self, scene, rng):
         raise NotImplementedError("the analytic method answers in closed form; call run()")
@@ -47,14 +52,23 @@ class AnalyticMethod(Method):
         g0 = G0 if scene.body_force is None else scene.body_force
         f_p = RHO_F * g0                      # rho_s g is held fixed at every c (section 4)
         mu0 = NU * RHO_F
-        mu = mu0 * float(relative_viscosity(scene.concentration, scene.viscosity_model))
+        self.validate(scene)
+        n = float(scene.behavior_index) if scene.carrier == "power-law" else 1.0
+        if scene.carrier == "power-law":
+            mu = float(scene.consistency if scene.consistency is not None
+                       else theory.wall_matched_consistency(mu0, f_p, w, n))
+        else:
+            mu = mu0 * float(relative_viscosity(scene.concentration, scene.viscosity_model))
         edges = np.linspace(0.0, w, scene.n_layers + 1)
         y = 0.5 * (edges[1:] + edges[:-1])
-        # layer averages of the parabola (exact), as a particle method's layers would give
-        vm = float(theory.v_max(f_p, w, mu, 1.0))
+        # layer averages of (9) (exact), as a particle method's layers would give:
+        # the antiderivative of 1 - |eta|^k, k = (n + 1)/n, is eta - sign(eta) |eta|^(k + 1) / (k + 1)
+        vm = float(theory.v_max(f_p, w, mu, n))
+        k = (n + 1.0) / n
         eta_lo, eta_hi = 2 * edges[:-1] / w - 1, 2 * edges[1:] / w - 1
-        v = vm * (1 - (eta_hi ** 3 - eta_lo ** 3) / (3 * (eta_hi - eta_lo)))
-        v_av = float(theory.v_average(f_p, w, mu, 1.0))
+        F = lambda e: e - np.sign(e) * np.abs(e) ** (k + 1) / (k + 1)  # noqa: E731
+        v = vm * (F(eta_hi) - F(eta_lo)) / (eta_hi - eta_lo)
+        v_av = float(theory.v_average(f_p, w, mu, n))
         rho_s = RHO_F * (1 + (scene.density_ratio - 1) * scene.concentration)
         res = Result(
             method=self.name, concentration=float(scene.concentration), n_particles=int(scene.n_particles),
@@ -68,7 +82,8 @@ class AnalyticMethod(Method):
             concentration_requested=float(scene.concentration), stopped_because="closed form",
             scene=scene.to_dict(),
             parameters={"nu": NU, "rho_f": RHO_F, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
-                        "viscosity_model": scene.viscosity_model},
+                        "viscosity_model": scene.viscosity_model, "carrier": scene.carrier,
+                        "behavior_index": n, "consistency": mu},
         )
         if out is not None:
             res.save(out)

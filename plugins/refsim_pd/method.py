@@ -20,7 +20,7 @@ from refsim.interfaces import Method
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, WALL
-from refsim.theory import einstein, fit34
+from refsim.theory import start_relative_viscosity
 
 from . import params as P
 from .thermostat import StripeBerendsen
@@ -176,8 +176,7 @@ class PDMethod(Method):
         f_p = ch.rho_f * p.g0
         v_max = f_p * w * w / (8 * p.mu) if p.g0 > 0 else 0.0
         if scene.init == "suspension":
-            rel = einstein(ch.concentration) if scene.viscosity_model == "einstein" else fit34(ch.concentration)
-            v_max /= rel
+            v_max /= start_relative_viscosity(scene, ch.concentration)
         elif scene.init == "rest":
             v_max = 0.0
         if v_max:

@@ -24,6 +24,16 @@ The equilibrated positions, body poses and ``rho0`` are cached in
 one ``.npz`` per configuration, written atomically and keyed by a hash of everything that
 determines it: N, c, seed, radius and density ratios, explicit proppant centres, the model
 parameters and options, the schedule constants and the refsim version.
+
+An entry is trusted only after it is verified (:func:`load_entry`): it is read with
+``allow_pickle=False`` and must hold exactly the arrays ``x``, ``pos``, ``angle`` (float64, of the
+shapes of the channel being built), ``info`` and ``meta``, whose key is the file's and whose
+SHA-256 content hash (of the arrays and ``info``, computed when the entry was written) matches.
+Anything else (an edited, truncated, foreign or old-format entry) is ignored: the configuration is
+equilibrated again and the entry overwritten.  The cache is bounded: after each write the least
+recently used entries (a hit refreshes an entry's modification time) are evicted beyond
+:data:`CACHE_MAX_ENTRIES` entries or :data:`CACHE_MAX_BYTES` bytes, and temporary files older than an
+hour (left by a killed write) are removed; nothing else in the folder is touched.
 """
 from __future__ import annotations
 
@@ -31,6 +41,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import time
 from pathlib import Path
 
@@ -48,6 +59,18 @@ RAMP = 60.0                # duration of the linear release of rho0 (step 2), in
 HOLD = 20.0                # duration of step 3, in crossing times
 DAMP = 1.0                 # damping time tau_d, in crossing times
 DT_FRACTION = 0.5          # equilibration step / dt_max (sound speed is ~2 v_s at 0.8 rho0)
+
+#: layout of a cache entry (``meta["format"]``); entries of another layout are recomputed
+ENTRY_FORMAT = 1
+#: the cache keeps at most this many entries ...
+CACHE_MAX_ENTRIES = 256
+#: ... and at most this many bytes (an entry is ~0.7 MB at N = 4e4), evicting the least recently used
+CACHE_MAX_BYTES = 512 * 2 ** 20
+#: temporary files of a killed write older than this (seconds) are removed by the eviction
+STALE_TEMP_SECONDS = 3600.0
+_ENTRY = re.compile(r"^[0-9a-f]{24}\.npz$")
+_TEMP = re.compile(r"^\.[0-9a-f]{24}\.npz\..+\.tmp$")         # refsim.storage.atomic_write's
+_MEMBERS = {"x", "pos", "angle", "info", "meta"}
 
 
 def cache_dir() -> Path | None:
@@ -155,39 +178,125 @@ def equilibrate(ch, forces, par: dict, dt: float, progress=None) -> dict:
                 eq_from_cache=False)
 
 
+def entry_digest(key: str, x, pos, angle, info_text: str) -> str:
+    """SHA-256 content hash of a cache entry: its key, the three arrays (dtype, shape, bytes) and
+    the ``info`` JSON text."""
+    h = hashlib.sha256(f"refsim-sph-equilibration|{ENTRY_FORMAT}|{key}|".encode())
+    for a in (x, pos, angle):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(f"{a.shape}|".encode())
+        h.update(a.tobytes())
+    h.update(info_text.encode())
+    return h.hexdigest()
+
+
+def load_entry(path, key: str, x_shape, n_bodies: int):
+    """The verified cache entry ``(x, pos, angle, info)`` at ``path`` for ``key``, or None when it is
+    missing, unreadable, of another layout or key, of other shapes, or its content hash does not
+    match (an edited or damaged entry).  Never unpickles anything."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if set(z.files) != _MEMBERS:
+                return None
+            x, pos, ang = z["x"], z["pos"], z["angle"]
+            info_text, meta_text = str(z["info"][()]), str(z["meta"][()])
+        meta = json.loads(meta_text)
+        if not (isinstance(meta, dict) and meta.get("format") == ENTRY_FORMAT and meta.get("key") == key):
+            return None
+        if any(a.dtype != np.float64 for a in (x, pos, ang)) or x.shape != tuple(x_shape) \
+                or pos.shape != (n_bodies, 2) or ang.shape != (n_bodies,):
+            return None
+        if meta.get("digest") != entry_digest(key, x, pos, ang, info_text):
+            return None
+        info = json.loads(info_text)
+        if not (isinstance(info, dict) and isinstance(info.get("rho0"), float) and math.isfinite(info["rho0"])
+                and info["rho0"] > 0):
+            return None
+    except Exception:  # noqa: BLE001 - any unreadable entry is recomputed
+        return None
+    return x, pos, ang, info
+
+
+def write_entry(path, key: str, x, pos, angle, info: dict) -> None:
+    """Write a cache entry atomically, with its key and content hash, then evict old entries."""
+    info_text = json.dumps(info)
+    meta = {"format": ENTRY_FORMAT, "key": key, "digest": entry_digest(key, x, pos, angle, info_text)}
+    atomic_write_npz(path, x=np.asarray(x, np.float64), pos=np.asarray(pos, np.float64),
+                     angle=np.asarray(angle, np.float64), info=np.array(info_text), meta=np.array(json.dumps(meta)))
+    evict(Path(path).parent, keep=Path(path).name)
+
+
+def evict(folder, keep: str | None = None, max_entries: int | None = None, max_bytes: int | None = None) -> list:
+    """Remove the least recently used entries of the cache ``folder`` beyond ``max_entries`` entries
+    or ``max_bytes`` bytes (default :data:`CACHE_MAX_ENTRIES`, :data:`CACHE_MAX_BYTES`; the entry
+    ``keep`` stays), and temporary files older than :data:`STALE_TEMP_SECONDS`.  Returns the removed
+    paths.  Only files named like cache entries (``<24 hex digits>.npz``, ``.<entry>.*.tmp``) are touched."""
+    max_entries = CACHE_MAX_ENTRIES if max_entries is None else max_entries
+    max_bytes = CACHE_MAX_BYTES if max_bytes is None else max_bytes
+    folder = Path(folder)
+    removed, entries, now = [], [], time.time()
+    try:
+        listing = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for e in listing:
+        try:
+            if not e.is_file(follow_symlinks=False):
+                continue
+            st = e.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if _ENTRY.match(e.name):
+            entries.append((e.name == keep, st.st_mtime, st.st_size, e.path))
+        elif _TEMP.match(e.name) and now - st.st_mtime > STALE_TEMP_SECONDS:
+            entries.append((False, -1.0, 0, e.path))   # stale temp: always removed
+    entries.sort(reverse=True)          # the kept entry first, then the most recently used
+    total = count = 0
+    for kept, mtime, size, p in entries:
+        if kept or (mtime >= 0 and count < max_entries and total + size <= max_bytes):
+            count += 1
+            total += size
+            continue
+        try:
+            os.unlink(p)
+            removed.append(Path(p))
+        except OSError:
+            pass
+    return removed
+
+
 def equilibrated(ch, forces, par: dict, scene, dt_max: float, sph_options: dict | None = None) -> dict:
-    """Equilibrate ``ch`` (or load the cached result for this configuration); return statistics."""
+    """Equilibrate ``ch`` (or load the verified cached result for this configuration); return statistics."""
     sph_options = dict(sph_options or {})
     folder = cache_dir()
     key = cache_key(scene, par, sph_options, DT_FRACTION * dt_max)
     path = folder / f"{key}.npz" if folder is not None else None
     st, bodies = ch.state, ch.bodies
-    if path is not None and path.exists():
+    n_bodies = bodies.n if bodies is not None else 0
+    entry = load_entry(path, key, st.x.shape, n_bodies) if path is not None and path.is_file() else None
+    if entry is not None:
+        x, pos, ang, info = entry
+        st.x[:] = x
+        st.v[:] = 0.0
+        if bodies is not None:
+            bodies.pos[:] = pos
+            bodies.angle[:] = ang
+            bodies.vel[:] = 0.0
+            bodies.omega[:] = 0.0
+            bodies.place(st, ch.box)
+        forces[0].rho0 = info["rho0"]
+        info["eq_from_cache"] = True
+        info["eq_cache_file"] = str(path)
         try:
-            with np.load(path) as z:
-                x, pos, ang = z["x"], z["pos"], z["angle"]
-                info = json.loads(str(z["info"]))
-            if x.shape == st.x.shape and (bodies is None or pos.shape == bodies.pos.shape):
-                st.x[:] = x
-                st.v[:] = 0.0
-                if bodies is not None:
-                    bodies.pos[:] = pos
-                    bodies.angle[:] = ang
-                    bodies.vel[:] = 0.0
-                    bodies.omega[:] = 0.0
-                    bodies.place(st, ch.box)
-                forces[0].rho0 = info["rho0"]
-                info["eq_from_cache"] = True
-                info["eq_cache_file"] = str(path)
-                return info
-        except (OSError, ValueError, KeyError):
-            pass  # unreadable or stale entry: recompute and overwrite
+            os.utime(path)          # most recently used (eviction order)
+        except OSError:
+            pass
+        return info
     info = equilibrate(ch, forces, par, DT_FRACTION * dt_max)
     if path is not None:
         try:
-            atomic_write_npz(path, x=st.x, pos=bodies.pos if bodies is not None else np.zeros((0, 2)),
-                             angle=bodies.angle if bodies is not None else np.zeros(0),
-                             info=np.array(json.dumps(info)))
+            write_entry(path, key, st.x, bodies.pos if bodies is not None else np.zeros((0, 2)),
+                        bodies.angle if bodies is not None else np.zeros(0), info)
             info["eq_cache_file"] = str(path)
         except OSError:
             pass  # a read-only home must not stop a run

@@ -122,6 +122,8 @@ class SPHForce(ForceModel):
     """
 
     name = "sph"
+    #: pure caches a checkpoint need not hold (rebuilt from the pair list at the next evaluation)
+    checkpoint_transient = ("_cache",)
 
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
@@ -150,6 +152,10 @@ class SPHForce(ForceModel):
         self.rho_band = tuple(map(float, rho_band))
         self.cutoff = self.h
         self.kinds = ((FLUID, FLUID), (FLUID, WALL)) + (((FLUID, PROPPANT),) if members != "none" else ())
+        #: power-law carrier (8): ``{"n", "M", "gamma_0", "mu_max"}`` (see :meth:`local_viscosity`);
+        #: None for the Newtonian ``nu``
+        self.power_law = None
+        self.mu = None        #: local dynamic viscosities of the last evaluation (power-law carrier)
         #: fixed wall-wall part of the wall density (``wall_pressure="summed"``), set by :meth:`prepare`
         self.wall_self_density = None
         self.rho = None       #: densities of the last evaluation (fluid and wall entries meaningful)
@@ -165,7 +171,7 @@ class SPHForce(ForceModel):
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        d.update(_cache=None, rho=None, p=None, lam=None)   # recomputed at the next evaluation
+        d.update(_cache=None, rho=None, p=None, lam=None, mu=None)   # recomputed at the next evaluation
         return d
 
     # ------------------------------------------------------------------ helpers
@@ -327,6 +333,47 @@ class SPHForce(ForceModel):
         self.lam = lam
         return lam
 
+    def local_viscosity(self, state, c, rho, v, dx, dy, dwr):
+        """Dynamic viscosity of each fluid particle for the power-law carrier (8), ``mu = M gamma_dot^(n-1)``.
+
+        The velocity gradient is the corrected SPH gradient
+        ``grad v_i = -G_i B_i^-1``, ``G_i = sum_j V_j (v_j - v_i) (x) (psi'/r) r_ij``,
+        ``B_i = sum_j V_j (psi'/r) r_ij (x) r_ij`` (``V_j = m / rho_j``; walls and members with the
+        mirrored velocities of the viscous term), exact for a linear field on any arrangement;
+        ``gamma_dot = sqrt(2 D:D)`` with ``D`` its symmetric part (``|dv_x/dy|`` for a shear flow
+        ``v_x(y)``).  Regularised as ``M (gamma_dot^2 + gamma_0^2)^((n-1)/2)`` and capped at
+        ``mu_max``, the value the time-step limit was set for (:func:`refsim_sph.params.power_law_parameters`).
+        """
+        pl = self.power_law
+        n = state.n
+        i, j = c["i"], c["j"]
+        V = self.m / rho
+        Vi, Vj = V[i], V[j]
+
+        def acc(wt):
+            return np.bincount(i, wt * Vj, n) + np.bincount(j, wt * Vi, n)
+        ux = (v[j, 0] - v[i, 0]) * dwr
+        uy = (v[j, 1] - v[i, 1]) * dwr
+        gxx, gxy, gyx, gyy = acc(ux * dx), acc(ux * dy), acc(uy * dx), acc(uy * dy)
+        t = dwr * dx
+        bxx, bxy = acc(t * dx), acc(t * dy)
+        byy = acc(dwr * dy * dy)
+        det = bxx * byy - bxy * bxy
+        fl = state.kind == FLUID
+        det = np.where(fl & (det != 0), det, 1.0)
+        ixx, ixy, iyy = byy / det, -bxy / det, bxx / det
+        lxx = -(gxx * ixx + gxy * ixy)          # d v_x / d x
+        lxy = -(gxx * ixy + gxy * iyy)          # d v_x / d y
+        lyx = -(gyx * ixx + gyy * ixy)
+        lyy = -(gyx * ixy + gyy * iyy)
+        dxy = 0.5 * (lxy + lyx)
+        gd2 = 2.0 * (lxx * lxx + lyy * lyy) + 4.0 * dxy * dxy
+        mu = pl["M"] * (gd2 + pl["gamma_0"] ** 2) ** (0.5 * (pl["n"] - 1.0))
+        np.minimum(mu, pl["mu_max"], out=mu)
+        mu[~fl] = pl["mu_max"]                   # never used: boundary pairs take the fluid's
+        self.shear_rate = np.where(fl, np.sqrt(gd2), 0.0)
+        return mu
+
     def add_forces(self, state, pairs, sel) -> float:
         """Density pass, boundary values, then the force pass of (17)-(20) on the same pairs.
 
@@ -354,6 +401,10 @@ class SPHForce(ForceModel):
         v = self.wall_values(state, c, rho, p, w, dx_all, dy_all)
         self.rho, self.p = rho, p
         lam = self.shear_factors(state, c, rho, dx_all, dy_all, G) if self.shear_correction else None
+        q = None
+        if self.power_law is not None:
+            self.mu = self.local_viscosity(state, c, rho, v, dx_all, dy_all, dwr)
+            q = 1.0 / self.mu
         # pass 2: force on the fluid-fluid and fluid-boundary pairs (a prefix of the density pairs)
         fs = c["force"]
         i, j = c["fi"], c["fj"]
@@ -375,8 +426,14 @@ class SPHForce(ForceModel):
             t -= vy[jj]
             t *= dy[s]
             vr += t
-            den = rho[ii]
-            den += rho[jj]
+            if q is None:
+                den = rho[ii]
+                den += rho[jj]
+            else:
+                # (19) with local viscosities: 16 mu_i mu_j / (rho_i rho_j (mu_i + mu_j)); a boundary
+                # partner takes the fluid particle's mu (li = lj = the fluid end)
+                den = rho[ii] * rho[jj]
+                den *= q[c["li"][s]] + q[c["lj"][s]]
             if lam is not None:
                 lp = lam[c["li"][s]]
                 lp += lam[c["lj"][s]]
@@ -384,7 +441,7 @@ class SPHForce(ForceModel):
                 den *= lp
             vr *= Gf[s]
             vr /= den
-            vr *= -16.0 * self.nu
+            vr *= -16.0 if q is not None else -16.0 * self.nu
             # pressure part (p_i / rho_i^2 + p_j / rho_j^2) psi'/r
             coef = pr[ii]
             coef += pr[jj]
@@ -440,7 +497,11 @@ class SPHForce(ForceModel):
             mir_j = 1.0 + np.where(bnd[state.kind[fi]], wf / np.maximum(W[fi], 1e-300), 0.0)
         else:
             mir_i = mir_j = 1.0
-        coef = 16.0 * self.nu * self.m * Gf / (self.rho[fi] + self.rho[fj])
+        if self.power_law is not None and self.mu is not None and len(self.mu) == n:
+            q = 1.0 / self.mu
+            coef = 16.0 * self.m * Gf / (self.rho[fi] * self.rho[fj] * (q[c["li"]] + q[c["lj"]]))
+        else:
+            coef = 16.0 * self.nu * self.m * Gf / (self.rho[fi] + self.rho[fj])
         if self.lam is not None and self.shear_correction:
             coef /= 0.5 * (self.lam[c["li"]] + self.lam[c["lj"]])
         fl = (state.kind == FLUID).astype(float)

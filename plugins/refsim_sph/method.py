@@ -76,6 +76,9 @@ def make_forces(par: dict, rho0: float, proppant: bool, bodies=None, **sph_optio
     sph = SPHForce(m=par["m"], h=par["a_cut"], rho0=rho0, B=par["B"], gamma=par["gamma"], nu=par["nu"],
                    eps_a2=par["eps_a2"], f_core=par["f_core"], a_core=par["a_core"], **opts)
     sph.bodies = bodies
+    if "behavior_index" in par:
+        sph.power_law = {"n": par["behavior_index"], "M": par["consistency"], "gamma_0": par["shear_floor"],
+                         "mu_max": par["mu_max"]}
     forces = [sph]
     if proppant:
         contact = ((FLUID, PROPPANT), (PROPPANT, WALL))
@@ -116,6 +119,7 @@ class SPHMethod(Method):
 
     name = "sph"
     description = "smoothed particle hydrodynamics (17)-(20), Lucy kernel, parameters (30), (32)"
+    carriers = ("newtonian", "power-law")
     #: default dt = SAFETY * smallest stability limit
     SAFETY = 1.0
     #: keyword options of SPHForce (wall treatment); see refsim_sph.force
@@ -124,21 +128,38 @@ class SPHMethod(Method):
     # ------------------------------------------------------------------ scene -> numbers
     @staticmethod
     def parameters(scene) -> dict:
-        return P.sph_parameters(scene.n_particles, scene.body_force)
+        """:func:`refsim_sph.params.sph_parameters`, plus :func:`~refsim_sph.params.power_law_parameters`
+        for a power-law carrier."""
+        par = P.sph_parameters(scene.n_particles, scene.body_force)
+        if scene.carrier == "power-law":
+            w = int(round(math.sqrt(scene.n_particles))) * par["a"]
+            par.update(P.power_law_parameters(par, w, scene.behavior_index, scene.consistency))
+        return par
 
     @staticmethod
     def v_max(scene, par, w) -> float:
         """Start centre-line velocity for ``scene.init``."""
         if scene.init == "rest":
             return 0.0
-        vm = par["g0"] * w * w / (8.0 * par["nu"])
+        if "behavior_index" in par:         # power-law carrier: (9) with its n and M
+            from refsim import theory
+            vm = float(theory.v_max(par["rho_nominal"] * par["g0"], w, par["consistency"], par["behavior_index"])) \
+                if par["g0"] > 0 else 0.0
+        else:
+            vm = par["g0"] * w * w / (8.0 * par["nu"])
         if scene.init == "suspension" and scene.concentration > 0:
             from refsim import theory
-            rel = theory.einstein(scene.concentration) if scene.viscosity_model == "einstein" \
-                else theory.fit34(scene.concentration)
-            vm /= float(rel)
+            vm /= theory.start_relative_viscosity(scene, scene.concentration)
         return vm
 
+    #: relative mismatch of the start profile bounded for ``start_mu_rel`` (a value measured at a
+    #: coarser R/a): mu_rel moved by 4-20 % between R/a = 2 and 5 at c = 0.15-0.3, and by less
+    #: with each further doubling of R/a
+    START_MISMATCH = 0.15
+    #: relative distance of the discrete steady state from (9) for a power-law carrier, bounding the
+    #: transient from the exact start (measured at N = 900 from rest: v_av 1.5 % below (10) at
+    #: n = 0.5, 0.6 % above at n = 1.4)
+    POWER_LAW_MISMATCH = 0.03
     #: the start-up transient must have decayed below this fraction of the asked standard error
     #: ``rtol`` before the average may begin (min_time): 0.75 % of v_av at the default rtol 0.03
     TRANSIENT_PER_RTOL = 0.25
@@ -155,7 +176,8 @@ class SPHMethod(Method):
 
         The slowest mode of the start-up decays as ``exp(-t / tau_s)``, ``tau_s = tau / (mu_s / mu)``
         the suspension's viscous time; its initial relative size ``A0`` is ~1 from rest,
-        ``mu_s / mu - 1`` from the pure-fluid profile and ~c from the ``suspension`` profile, so
+        ``mu_s / mu - 1`` from the pure-fluid profile, ~c from the ``suspension`` profile of (34) and
+        :attr:`START_MISMATCH` from one of a measured ``start_mu_rel``, so
         ``min_time = tau_s ln(A0 / (rtol / 4))`` (:meth:`transient_allowance`).  Both are bounded on the safe side: ``mu_s / mu``
         by the 2D Einstein line (1) for ``tau_s`` (the measured SPH mu_rel lies above it at every c:
         a longer wait) and by fit (34) for ``A0`` (measured at N = 1600: v_av falls from the
@@ -169,9 +191,11 @@ class SPHMethod(Method):
         if scene.init == "rest":
             a0 = 1.0
         elif scene.init == "suspension":
-            a0 = min(1.0, c)
+            a0 = cls.START_MISMATCH if scene.start_mu_rel is not None else min(1.0, c)
         else:
             a0 = float(theory.fit34(c)) - 1.0
+        if scene.carrier == "power-law" and scene.init != "rest":
+            a0 = max(a0, cls.POWER_LAW_MISMATCH)
         tau_s = _decay_time(tau, c)
         left = cls.transient_allowance(scene)
         t_min = tau_s * max(0.25, math.log(a0 / left)) if a0 > left else 0.25 * tau
@@ -182,7 +206,7 @@ class SPHMethod(Method):
         par = par or self.parameters(scene)
         n_side = int(round(math.sqrt(scene.n_particles)))
         w = n_side * par["a"]
-        vmax = max(par["g0"] * w * w / (8.0 * par["nu"]), 0.0)
+        vmax = max(self.v_max(scene.replace(init="poiseuille", start_mu_rel=None), par, w), 0.0)
         lim = P.dt_limits(par, proppant=scene.concentration > 0 or bool(scene.proppant), v_max=vmax)
         dt_max = min(lim.values())
         if scene.dt is not None:
@@ -247,7 +271,7 @@ class SPHMethod(Method):
         w = ch.w
         vm = self.v_max(scene, par, w)
         if vm:
-            set_flow_profile(ch, vm)
+            set_flow_profile(ch, vm, par.get("behavior_index", 1.0))
         if V0_OVER_VS:
             fl = np.nonzero(st.kind == FLUID)[0]
             st.v[fl] += rng.uniform(-1, 1, (len(fl), 2)) * V0_OVER_VS * par["v_s"]
@@ -260,7 +284,7 @@ class SPHMethod(Method):
                        wall_velocity=sph.wall_velocity,
                        members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par["a"],
                        reynolds=ch.rho_f ** 2 * par["g0"] * w ** 3 / (8 * par["mu0"] ** 2),
-                       mach=par["g0"] * w * w / (8 * par["nu"]) / par["v_s"])
+                       mach=self.v_max(scene.replace(init="poiseuille"), par, w) / par["v_s"])
         sim.info = dict(
             channel_width=w,
             channel_width_definition=("w = n a0, the planes half a spacing outside the outer fluid rows "
@@ -274,7 +298,7 @@ class SPHMethod(Method):
             sound_speed=par["v_s"], viscosity=par["mu0"],
         )
         sim.speed_limit = 5.0 * par["v_s"]
-        if has_p:
+        if has_p or "behavior_index" in par:
             # fluid between disks is damped and held more stiffly than dt_limits assume: check
             # the local leap-frog bound every few steps and sub-step where it is crossed
             sim.stability_every = STABILITY_EVERY

@@ -93,10 +93,45 @@ def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
                 p_target=P_TARGET * GAMMA * B, p_run=P_RUN * GAMMA * B, dt_paper=DT_OVER_TSTAR * t_star)
 
 
+#: power-law carrier: the shear rate is regularised as ``sqrt(gamma_dot^2 + gamma_0^2)`` with
+#: ``gamma_0 = SHEAR_FLOOR * gamma_w`` (gamma_w the wall shear rate of (9)).  On the centre line of a
+#: Poiseuille flow gamma_dot -> 0 and the viscosity M gamma_dot^(n - 1) of n < 1 would be infinite; the
+#: floor changes the stress only where |y| < y_0 = (w/2) (gamma_0 / gamma_w)^n, where the velocity can
+#: then differ from (9) by at most gamma_0 y_0 = (n + 1)/n 0.01^(1 + n) v_m: 0.3 % of v_m at n = 0.5.
+SHEAR_FLOOR = 0.01
+#: shear-thickening carrier (n > 1): the viscosity is capped at its value at this multiple of the
+#: wall shear rate (the highest rate of a channel flow without proppant is the wall's)
+SHEAR_CAP = 3.0
+
+
+def power_law_parameters(par: dict, w: float, n: float, M: float | None) -> dict:
+    """Consistency, wall shear rate, regularisation and the largest viscosity of a power-law carrier.
+
+    The wall stress of a channel flow is ``tau_w = f_p w / 2`` whatever the rheology (6); the default
+    ``M = mu0 gamma_N^(1 - n)`` with ``gamma_N = tau_w / mu0`` (the Newtonian wall shear rate) gives
+    the wall the Newtonian viscosity mu0, so Reynolds and Mach numbers stay those of the paper.
+    ``mu_max`` (the largest local viscosity, which sets the viscous time-step limit) is
+    ``M gamma_0^(n-1)`` for n < 1 and ``M (SHEAR_CAP gamma_w)^(n-1)`` for n > 1.
+    """
+    from refsim.theory import wall_matched_consistency
+    f_p = par["rho_nominal"] * par["g0"]
+    tau_w = 0.5 * f_p * w
+    if M is None:
+        M = float(wall_matched_consistency(par["mu0"], f_p, w, n)) if f_p > 0 else par["mu0"]
+    gamma_w = (tau_w / M) ** (1.0 / n) if tau_w > 0 else 0.0
+    gamma_0 = SHEAR_FLOOR * gamma_w if gamma_w > 0 else 1e-12
+    mu_max = M * (gamma_0 ** (n - 1.0) if n < 1 else (SHEAR_CAP * gamma_w) ** (n - 1.0) if n > 1 else 1.0)
+    return dict(behavior_index=float(n), consistency=float(M), wall_shear_rate=float(gamma_w),
+                shear_floor=float(gamma_0), shear_cap=float(SHEAR_CAP * gamma_w), mu_max=float(mu_max),
+                mu_wall=float(M * gamma_w ** (n - 1.0)) if gamma_w > 0 else float(M),
+                nu_max=float(mu_max / par["rho_nominal"]))
+
+
 def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
     """Stability limits of the explicit step (each a maximal dt).
 
-    ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.1 h_eff^2 / nu``;
+    ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.1 h_eff^2 / nu`` (``nu_max``, the
+    largest local kinematic viscosity, for a power-law carrier);
     ``force``: ``0.25 sqrt(h_eff / g)`` for the body force; ``contact``: ``0.1 t*`` for the
     spline contacts (14) of proppant members (leap-frog is unstable at ``dt > t*/pi``).
     These hold for a regular neighbourhood; where contacts and viscosity add up beyond them
@@ -104,7 +139,7 @@ def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
     """
     h = par["h_eff"]
     lim = {"sound": CFL_SOUND * h / (par["v_s"] + v_max),
-           "viscous": CFL_VISCOUS * h * h / par["nu"] if par["nu"] > 0 else math.inf,
+           "viscous": CFL_VISCOUS * h * h / par.get("nu_max", par["nu"]) if par["nu"] > 0 else math.inf,
            "force": CFL_FORCE * math.sqrt(h / par["g0"]) if par["g0"] > 0 else math.inf}
     if proppant:
         lim["contact"] = CONTACT * par["t_star"]
@@ -112,5 +147,13 @@ def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
 
 
 def viscous_time(par: dict, w: float) -> float:
-    """Decay time of the slowest mode of the start-up flow, ``w^2 / (pi^2 nu)``."""
-    return w * w / (math.pi ** 2 * par["nu"])
+    """Decay time of the slowest mode of the start-up flow, ``w^2 / (pi^2 nu)``.
+
+    For a power-law carrier a perturbation diffuses with the tangent viscosity ``n mu(gamma_dot)``;
+    with the wall-matched M (``mu = mu0`` at the wall) it is at least ``n mu0`` everywhere for n < 1,
+    so ``w^2 / (pi^2 n nu)`` bounds the decay time (measured at N = 900: 1250 for n = 0.5 against the
+    bound 1730).  For n > 1 the low-viscosity core is thin and the Newtonian time holds (measured:
+    700 for n = 1.4 against 863)."""
+    tau = w * w / (math.pi ** 2 * par["nu"])
+    n = par.get("behavior_index", 1.0)
+    return tau / n if n < 1 else tau
