@@ -50,17 +50,77 @@ class Channel:
         return (-0.5 * self.spacing, self.w + 0.5 * self.spacing)
 
 
+#: sweeps of the overlap removal of :func:`push_apart` before it gives up
+PUSH_SWEEPS = 20000
+
+
+def _max_disks(radius, w, gap, wall_gap) -> int:
+    """An upper bound on the disks of diameter ``2 radius + gap`` that fit (hexagonal packing of the
+    centres' strip, widened by one diameter for the disks at its edges)."""
+    d = 2 * radius + gap
+    return int(w * (w - 2 * (radius + wall_gap) + d) / (0.5 * np.sqrt(3.0) * d * d))
+
+
+def push_apart(centres: np.ndarray, radius: float, w: float, gap: float, wall_gap: float,
+               rng: np.random.Generator) -> np.ndarray:
+    """Remove the overlaps of disk centres by repeated pairwise pushes (periodic in x, walls in y).
+
+    Every sweep finds the pairs closer than ``d = 2 radius + gap`` (cKDTree, minimum image in x) and
+    moves both members of each apart along their separation by 0.6 of half the overlap (under-relaxed
+    Jacobi: a disk pressed from several sides does not overshoot), then clips the centres to
+    ``[radius + wall_gap, w - radius - wall_gap]``.  Converges well below random close packing
+    (measured: c = 0.5 at R/w = 1/20 with the 0.5 a gaps in a few hundred sweeps).  Raises
+    :class:`SceneError` after :data:`PUSH_SWEEPS` sweeps.
+    """
+    from scipy.spatial import cKDTree
+    lo, hi = radius + wall_gap, w - radius - wall_gap
+    d = 2 * radius + gap
+    pos = np.array(centres, float)
+    n = len(pos)
+    for _ in range(PUSH_SWEEPS):
+        tree = cKDTree(np.column_stack([pos[:, 0] % w, pos[:, 1]]), boxsize=[w, 1e9])
+        p = tree.query_pairs(d * (1 - 1e-9), output_type="ndarray")
+        if not len(p):
+            pos[:, 0] %= w
+            return pos
+        sep = pos[p[:, 0]] - pos[p[:, 1]]
+        sep[:, 0] -= w * np.rint(sep[:, 0] / w)
+        r = np.hypot(sep[:, 0], sep[:, 1])
+        zero = r < 1e-12 * d
+        if zero.any():                    # coincident centres: a random direction
+            phi = rng.uniform(0, 2 * np.pi, zero.sum())
+            sep[zero] = np.column_stack([np.cos(phi), np.sin(phi)])
+            r[zero] = 1.0
+        step = 0.3 * (d - r + 1e-6 * d) / r
+        for k in range(2):
+            move = np.bincount(p[:, 0], step * sep[:, k], n) - np.bincount(p[:, 1], step * sep[:, k], n)
+            pos[:, k] += move
+        pos[:, 0] %= w
+        np.clip(pos[:, 1], lo, hi, out=pos[:, 1])
+    c = np.pi * radius ** 2 * n / w ** 2
+    raise SceneError("concentration", c, f"a concentration the overlap removal reaches in {PUSH_SWEEPS} sweeps "
+                     f"(it did not separate {len(p)} pairs of {n} disks); lower the concentration or the radius")
+
+
 def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rng: np.random.Generator,
                 max_attempts: int = 20000) -> np.ndarray:
-    """Random sequential addition of ``n`` disks (periodic in x, walls in y), no overlap.
+    """Place ``n`` disks (periodic in x, walls in y) without overlap.
 
     Centres are at least ``2 radius + gap`` apart (minimum image in x) and at least
-    ``radius + wall_gap`` from each wall.  Raises :class:`SceneError` if a disk finds
-    no place within ``max_attempts`` candidates.
+    ``radius + wall_gap`` from each wall.  Random sequential addition while it finds room (within
+    ``max_attempts`` candidates per disk); past the point where it jams (c ~ 0.3-0.4 with the gaps,
+    RSA's limit is near 0.55 in 2D and approached ever more slowly), the remaining disks are put at
+    random and all are separated by :func:`push_apart`.  Raises :class:`SceneError` at once if
+    ``n`` exceeds what a hexagonal packing could hold, and if the overlap removal does not converge.
     """
     lo, hi = radius + wall_gap, w - radius - wall_gap
     if n and hi <= lo:
         raise SceneError("radius_ratio", radius / w, "disks must fit between the walls")
+    if n > _max_disks(radius, w, gap, wall_gap):
+        c_max = np.pi * radius ** 2 * _max_disks(radius, w, gap, wall_gap) / w ** 2
+        raise SceneError("concentration", np.pi * radius ** 2 * n / w ** 2,
+                         f"at most c = {c_max:.3f} (a hexagonal packing of disks {gap:.3g} apart); "
+                         "lower the concentration or the radius")
     centres = np.empty((0, 2))
     dmin2 = (2 * radius + gap) ** 2
     batch = 256
@@ -78,11 +138,9 @@ def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rn
                 centres = np.vstack([centres, cand[np.argmax(ok)]])
                 placed = True
                 break
-        if not placed:
-            c_done = np.pi * radius ** 2 * k / w ** 2
-            raise SceneError("concentration", np.pi * radius ** 2 * n / w ** 2,
-                             f"no non-overlapping placement found after disk {k} of {n} "
-                             f"(reached c = {c_done:.3f}); lower the concentration or the radius")
+        if not placed:      # RSA jammed: the rest at random, then separate all
+            rest = np.column_stack([rng.uniform(0, w, n - k), rng.uniform(lo, hi, n - k)])
+            return push_apart(np.vstack([centres, rest]), radius, w, gap, wall_gap, rng)
     return centres
 
 

@@ -110,3 +110,35 @@ def test_unknown_key_and_toml(tmp_path):
     p.write_text("concentration = = 1")
     with pytest.raises(SceneError, match="TOML"):
         load_scene(p)
+
+
+@pytest.mark.parametrize("n_side", [40, 100])
+def test_dense_placement_reaches_c_05_without_overlap(n_side):
+    """Past RSA's jamming the overlap removal places c = 0.5 at R/w = 1/20 with the 0.5 a gaps, the
+    same for the same seed; and below it RSA alone places the disks (placements of c <= 0.3 as before)."""
+    from refsim import channel
+    w = 60.0
+    a = w / n_side
+    R = 0.05 * w
+    n = int(round(0.5 * w * w / (np.pi * R * R)))
+    pos = place_disks(n, R, w, 0.5 * a, 0.5 * a, np.random.default_rng(7), max_attempts=2000)
+    d = pos[:, None] - pos[None]
+    d[..., 0] -= w * np.rint(d[..., 0] / w)
+    r = np.hypot(d[..., 0], d[..., 1]) + np.eye(n) * 1e9
+    assert r.min() >= (2 * R + 0.5 * a) * (1 - 1e-8)
+    assert pos[:, 1].min() >= R + 0.5 * a - 1e-12 and pos[:, 1].max() <= w - R - 0.5 * a + 1e-12
+    assert np.array_equal(pos, place_disks(n, R, w, 0.5 * a, 0.5 * a, np.random.default_rng(7), max_attempts=2000))
+    def no_push(*_a, **_k):
+        raise AssertionError("RSA should have placed these")
+    orig = channel.push_apart
+    channel.push_apart = no_push
+    try:
+        for seed in range(5):
+            place_disks(int(round(0.3 * w * w / (np.pi * R * R))), R, w, 0.5 * a, 0.5 * a, np.random.default_rng(seed))
+    finally:
+        channel.push_apart = orig
+
+
+def test_more_disks_than_a_hexagonal_packing_holds_is_refused_at_once():
+    with pytest.raises(SceneError, match="hexagonal"):
+        place_disks(120, 3.0, 60.0, 0.3, 0.3, np.random.default_rng(0))
