@@ -1,0 +1,511 @@
+"""The fitted suspension-viscosity correlation as a data file others can load (``refsim fit --export``).
+
+A sweep's fits (:func:`refsim.sweep.fit_sweep`) are written as one JSON document of the schema
+``refsim.viscosity-correlation``, version 1 (documented in the user guide, "Exporting the viscosity
+correlation"), plus a CSV beside it for spreadsheets::
+
+    {"schema": "refsim.viscosity-correlation", "schema_version": 1, "refsim_version": ...,
+     "relative_viscosity": [ one entry per (method, N, body force): model "einstein-cubic",
+                             mu_s/mu_f = 1 + 2c + k c^3, k with its standard error and covariance,
+                             validity range of c and f_p, R/a, carrier, the fitted points ],
+     "power_law":          [ one table per (method, N) where body forces were swept: n(c), M(c) of
+                             (13) at the swept concentrations, interpolated piecewise linearly in c
+                             (n) and in c for ln M ]}
+
+:func:`load` (also :func:`refsim.theory.load_correlation`) reads it back as a :class:`Correlation`,
+``corr(c) -> mu_s/mu_f``.  The file is data only: it is parsed with :func:`json.loads` (NaN and
+Infinity refused), never evaluated; a formula in it is text for people, the loader knows each model
+by its name.  Outside the fitted range of c the loader refuses (:class:`OutOfRangeError`): refsim
+does not extrapolate a fit.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+SCHEMA = "refsim.viscosity-correlation"
+SCHEMA_VERSION = 1
+CUBIC_MODEL = "einstein-cubic"
+POWER_LAW_MODEL = "power-law-13"
+CSV_COLUMNS = ("schema", "schema_version", "refsim_version", "table", "method", "n_particles", "R_over_a",
+               "body_force", "carrier", "behavior_index", "consistency", "c", "c_placed", "runs", "mu_rel",
+               "mu_rel_std", "mu_rel_err", "mu_rel_fit", "k", "k_err", "n", "n_err", "M", "M_err",
+               "body_forces", "c_min", "c_max", "f_p_min", "f_p_max")
+_ANY = object()
+
+DESCRIPTION = (
+    "Relative viscosity mu_s(c)/mu_f of a proppant suspension in a 2D channel against the proppant area "
+    "fraction c (eq. 29), fitted by refsim to a sweep of simulations (refsim fit SWEEP --export). "
+    "relative_viscosity: per (method, N, body force) the model 1 + 2c + k c^3 (the form of eq. 34 of the "
+    "paper, whose k = 28.5), k by least squares at the placed concentrations; valid for c in "
+    "[validity.c_min, validity.c_max] and at the driving force f_p it was measured at (for a "
+    "non-Newtonian suspension mu_s is the apparent viscosity (12) at that f_p). power_law: per (method, N), "
+    "where a range of body forces was swept, the behaviour index n and consistency M of eq. (13) "
+    "(ln v_av = C + (1/n) ln f_p) at each swept c, interpolated piecewise linearly in c (n) and in c for "
+    "ln M, valid between the first and last node only. Standard errors are one sigma. Units: the paper's "
+    "reduced units (2D: M in mass time^(n-2) per unit length, f_p force per unit area).")
+
+
+class CorrelationError(ValueError):
+    """A correlation file that cannot be used: unreadable, another schema or version, malformed, or the
+    entry asked for is not in it."""
+
+
+class OutOfRangeError(CorrelationError):
+    """A concentration outside the range a correlation was fitted on (refsim does not extrapolate)."""
+
+
+# --------------------------------------------------------------------------- export
+def check_export_path(path) -> Path:
+    """Validate the target of ``--export`` before any work; raises :class:`refsim.SceneError` (exit 2).
+
+    It must end in ``.json``, not be a folder, and lie in an existing folder this process may write to;
+    the CSV beside it (same stem, ``.csv``) must not be a folder either."""
+    from .scene import SceneError
+    p = Path(path)
+    if p.suffix.lower() != ".json" or not p.stem:
+        raise SceneError("--export", str(path), "a file name ending in .json (the CSV is written beside it)")
+    if p.is_dir():
+        raise SceneError("--export", str(path), "a file (a folder of that name exists)")
+    parent = p.parent
+    if not parent.exists():
+        raise SceneError("--export", str(path), f"a file in an existing folder ({parent} does not exist)")
+    if not parent.is_dir():
+        raise SceneError("--export", str(path), f"a file in a folder ({parent} is a file)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SceneError("--export", str(path), f"a file in a folder you can write to ({parent} is not writable)")
+    if p.with_suffix(".csv").is_dir():
+        raise SceneError("--export", str(path), f"a name whose CSV {p.with_suffix('.csv')} is not a folder")
+    return p
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _f(x):
+    """A float, or None for a missing / non-finite value (the JSON has no NaN)."""
+    return float(x) if _finite(x) else None
+
+
+def _range(values):
+    vals = [float(v) for v in values if _finite(v)]
+    return (min(vals), max(vals)) if vals else (None, None)
+
+
+def _carrier(plan, results) -> dict:
+    fields = plan.get("fields", {})
+    kind = fields.get("carrier", "newtonian")
+    if kind != "power-law":
+        return {"type": kind}
+    used = sorted({float(r.parameters["consistency"]) for r in results
+                   if r is not None and _finite(r.parameters.get("consistency"))})
+    given = fields.get("consistency")
+    return {"type": kind, "behavior_index": float(fields.get("behavior_index", 1.0)),
+            "consistency": float(given) if given is not None else (used[0] if len(used) == 1 else None),
+            "consistency_from": "scene" if given is not None else "method default (wall-matched, "
+                                "refsim.theory.wall_matched_consistency)",
+            "consistency_used": used}
+
+
+def _radius_ratio(results, kws) -> float:
+    for r in results:
+        if r is not None and _finite(r.scene.get("radius_ratio")):
+            return float(r.scene["radius_ratio"])
+    import refsim
+    return float(refsim.make_scene(**kws[0]).radius_ratio)
+
+
+def build(sweep_dir, fits=None, notes=None) -> dict:
+    """The export document of the sweep in ``sweep_dir`` (``fits``: :func:`refsim.sweep.fit_sweep`'s
+    answer, computed if not given).  Fits that could not be made are left out and told in ``notes``."""
+    from . import __version__
+    from . import sweep as sw
+    notes = [] if notes is None else notes
+    plan = sw.read_plan(sweep_dir)
+    fits = fits if fits is not None else sw.fit_sweep(sweep_dir)
+    items = sw.results(sweep_dir, plan)
+    rows = sw.summary_rows(items, with_body_force=True)
+    groups: dict = {}
+    for kw, res in items:
+        groups.setdefault((kw["method"], kw["n_particles"], kw["body_force"]), []).append((kw, res))
+
+    def meta(m, n, keys):
+        its = [it for k in keys for it in groups.get(k, [])]
+        rr = _radius_ratio([r for _, r in its], [kw for kw, _ in its])
+        return {"method": m, "n_particles": int(n), "radius_ratio": rr,
+                "resolution_R_over_a": rr * round(math.sqrt(n)), "carrier": _carrier(plan, [r for _, r in its])}
+
+    rel = []
+    for f in fits["cubic"]:
+        m, n, g = f["method"], f["n_particles"], f["body_force"]
+        label = f"{m}, N = {n}" + ("" if g is None else f", g = {g:g}")
+        if not _finite(f["k"]):
+            notes.append(f"{label}: no fit of k (no finished runs at c > 0 with a c = 0 reference), not exported")
+            continue
+        sel = sorted((r for r in rows if (r["method"], r["n_particles"], r["body_force"]) == (m, n, g)
+                      and r["runs"]), key=lambda r: r["concentration"])
+        used = [r for r in sel if r["concentration"] > 0 and _finite(r["mu_rel"])]
+        ref = [r for r in sel if r["concentration"] == 0.0]
+        k, k_err = float(f["k"]), _f(f["k_err"])
+        if k_err is None:
+            notes.append(f"{label}: k has no standard error ({f['dof']} degrees of freedom)")
+        entry = meta(m, n, [(m, n, g)])
+        entry.update({
+            "body_force": None if g is None else float(g),
+            "body_force_note": "the method's default body force" if g is None else "the swept body force g",
+            "model": {
+                "name": CUBIC_MODEL,
+                "formula": "mu_s/mu_f = 1 + 2*c + k*c**3",
+                "note": "the form of eq. (34) of the paper (k = 28.5 there); 2c is Einstein's 2D term (1), "
+                        "fixed; mu_f is the c = 0 viscosity of the same method, N and body force",
+                "parameters": {"k": k},
+                "standard_errors": {"k": k_err},
+                "parameter_order": ["k"],
+                "covariance": [[None if k_err is None else k_err ** 2]],
+                "paper_value": {"k": float(f.get("k_paper", 28.5))},
+                "fit": {"method": "generalised least squares, weighted by the seed scatter, the shared c = 0 "
+                                  "reference correlated (refsim.sweep.fit_cubic)" if f["weighted"] else
+                                  "unweighted least squares, standard error from the residuals "
+                                  "(no seed scatter; refsim.sweep.fit_cubic)",
+                        "weighted": bool(f["weighted"]), "points": int(f["points"]), "dof": int(f["dof"]),
+                        "chi2_dof": _f(f["chi2_dof"]), "abscissa": "placed concentration (c_placed)"},
+            },
+            "validity": {
+                "c_min": 0.0,
+                "c_max": max(max(float(r["concentration"]), float(r["c_placed"])) for r in used),
+                "rule": "[0, largest fitted c, requested or placed]; refsim.theory.load_correlation refuses c "
+                        "outside it (no extrapolation)",
+                "f_p_min": _range(r["f_p"] for r in used + ref)[0],
+                "f_p_max": _range(r["f_p"] for r in used + ref)[1],
+            },
+            "reference": {"mu_f": _f(ref[0]["mu_eff"]) if ref else None,
+                          "mu_f_std": _f(ref[0]["mu_eff_std"]) if ref else None,
+                          "runs": int(ref[0]["runs"]) if ref else 0,
+                          "note": "mean and seed scatter of mu_eff (12) at c = 0, the mu_f of mu_s/mu_f"},
+            "data": [{"c": float(r["concentration"]), "c_placed": _f(r["c_placed"]), "runs": int(r["runs"]),
+                      "mu_rel": _f(r["mu_rel"]), "mu_rel_std": _f(r["mu_rel_std"]),
+                      "mu_rel_err": _f(r["mu_rel_err"]), "mu_eff": _f(r["mu_eff"]), "f_p": _f(r["f_p"])}
+                     for r in sel],
+        })
+        rel.append(entry)
+
+    tables: dict = {}
+    for f in fits["power_law"]:
+        tables.setdefault((f["method"], f["n_particles"]), []).append(f)
+    power = []
+    for (m, n), fs in tables.items():
+        nodes, omitted = [], []
+        for f in sorted(fs, key=lambda f: f["concentration"]):
+            c = float(f["concentration"])
+            if "error" in f or not (_finite(f.get("n")) and _finite(f.get("M")) and f["n"] > 0 and f["M"] > 0):
+                omitted.append({"c": c, "reason": f.get("error", "no finite fit")})
+                continue
+            sel = [r for r in rows if (r["method"], r["n_particles"], r["concentration"]) == (m, n, c) and r["runs"]]
+            nodes.append({"c": c, "c_placed": _f(np.mean([r["c_placed"] for r in sel])) if sel else None,
+                          "n": float(f["n"]), "n_err": _f(f["n_err"]), "M": float(f["M"]), "M_err": _f(f["M_err"]),
+                          "body_forces": int(f["points"]), "weighted": bool(f["weighted"])})
+        if omitted:
+            notes.append(f"power law {m}, N = {n}: no fit at c = " + ", ".join(f"{o['c']:g}" for o in omitted)
+                         + " (left out of the table)")
+        if not nodes:
+            continue
+        keys = [(m, n, g) for g in plan["body_forces"]]
+        sel = [r for r in rows if (r["method"], r["n_particles"]) == (m, n) and r["runs"]
+               and r["concentration"] in {nd["c"] for nd in nodes}]
+        entry = meta(m, n, keys)
+        entry.update({
+            "body_forces": [None if g is None else float(g) for g in plan["body_forces"]],
+            "model": {
+                "name": POWER_LAW_MODEL,
+                "formula": "ln v_av = C + (1/n) ln f_p, eq. (13); f_p = M (2 + 1/n)^n (w/2)^-(n+1) v_av^n, eq. (11)",
+                "note": "n and M of the suspension fitted over the swept body forces at each c "
+                        "(refsim.analysis.fit_power_law via refsim.sweep.fit_sweep); M is absolute (reduced "
+                        "units), divide by the c = 0 node's M for a relative consistency",
+                "interpolation": "piecewise linear in c for n and for ln M between neighbouring nodes; "
+                                 "standard errors of the two nodes combined in quadrature with the same "
+                                 "weights (independent fits); no extrapolation beyond the first or last node",
+                "standard_errors": "n_err, M_err per node (one sigma, delta method)",
+            },
+            "validity": {"c_min": nodes[0]["c"], "c_max": nodes[-1]["c"],
+                         "rule": "[first node, last node] in the swept (requested) c; refused outside",
+                         "f_p_min": _range(r["f_p"] for r in sel)[0], "f_p_max": _range(r["f_p"] for r in sel)[1]},
+            "nodes": nodes,
+            "omitted": omitted,
+        })
+        power.append(entry)
+
+    if not rel and not power:
+        from .scene import SceneError
+        raise SceneError("sweep folder", str(sweep_dir), "a sweep with finished runs at c = 0 and c > 0 "
+                         "(nothing to export: no fit could be made)")
+    return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "refsim_version": __version__,
+            "description": DESCRIPTION,
+            "source": {"sweep_folder": Path(sweep_dir).name, "sweep_plan": plan},
+            "relative_viscosity": rel, "power_law": power}
+
+
+def to_csv(doc) -> str:
+    """The spreadsheet form of an export document: one row per fitted point or table node."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    fmt = lambda v: "" if v is None else (repr(float(v)) if isinstance(v, float) else v)  # noqa: E731
+    head = {"schema": doc["schema"], "schema_version": doc["schema_version"], "refsim_version": doc["refsim_version"]}
+
+    def common(e):
+        car = e["carrier"]
+        return {**head, "method": e["method"], "n_particles": e["n_particles"], "R_over_a": e["resolution_R_over_a"],
+                "carrier": car["type"], "behavior_index": car.get("behavior_index", 1.0),
+                "consistency": car.get("consistency"), "c_min": e["validity"]["c_min"],
+                "c_max": e["validity"]["c_max"], "f_p_min": e["validity"]["f_p_min"],
+                "f_p_max": e["validity"]["f_p_max"]}
+    for e in doc["relative_viscosity"]:
+        k, k_err = e["model"]["parameters"]["k"], e["model"]["standard_errors"]["k"]
+        for p in e["data"]:
+            c = p["c_placed"] if p["c_placed"] is not None else p["c"]
+            w.writerow({k_: fmt(v) for k_, v in {
+                **common(e), "table": "relative_viscosity",
+                "body_force": "default" if e["body_force"] is None else e["body_force"],
+                "c": p["c"], "c_placed": p["c_placed"], "runs": p["runs"], "mu_rel": p["mu_rel"],
+                "mu_rel_std": p["mu_rel_std"], "mu_rel_err": p["mu_rel_err"], "mu_rel_fit": 1 + 2 * c + k * c ** 3,
+                "k": k, "k_err": k_err}.items()})
+    for e in doc["power_law"]:
+        for nd in e["nodes"]:
+            w.writerow({k_: fmt(v) for k_, v in {
+                **common(e), "table": "power_law", "body_force": "swept", "c": nd["c"], "c_placed": nd["c_placed"],
+                "n": nd["n"], "n_err": nd["n_err"], "M": nd["M"], "M_err": nd["M_err"],
+                "body_forces": nd["body_forces"]}.items()})
+    return buf.getvalue()
+
+
+def export(sweep_dir, path, fits=None, notes=None) -> tuple[Path, Path]:
+    """Write the correlation of the sweep in ``sweep_dir`` to ``path`` (JSON) and ``path`` with suffix
+    ``.csv``, each atomically (the CSV first, so a whole JSON means both were written).  Returns both paths."""
+    from .storage import atomic_write_bytes, atomic_write_json
+    path = check_export_path(path)
+    doc = build(sweep_dir, fits=fits, notes=notes)
+    csv_path = path.with_suffix(".csv")
+    atomic_write_bytes(csv_path, to_csv(doc).encode())
+    atomic_write_json(path, doc)
+    return path, csv_path
+
+
+# --------------------------------------------------------------------------- loading
+def _reject_constant(name):
+    raise CorrelationError(f"non-standard JSON constant {name} (the schema has no NaN or Infinity)")
+
+
+def _need(cond, where, what):
+    if not cond:
+        raise CorrelationError(f"{where}: {what}")
+
+
+def _num(d, key, where, optional=False, positive=False):
+    v = d.get(key) if isinstance(d, dict) else None
+    if v is None and optional:
+        return float("nan")
+    _need(_finite(v), where, f"{key} must be a finite number, got {v!r}")
+    _need(not positive or v > 0, where, f"{key} must be > 0, got {v!r}")
+    return float(v)
+
+
+def read(path) -> dict:
+    """Read and validate a correlation file; returns the document.  Raises :class:`CorrelationError`."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CorrelationError(f"{path}: cannot read the correlation file ({exc})") from None
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise CorrelationError(f"{path}: not a JSON correlation file ({exc})") from None
+    except CorrelationError as exc:
+        raise CorrelationError(f"{path}: {exc}") from None
+    _need(isinstance(doc, dict), path, "not a correlation file (a JSON object was expected)")
+    schema, version = doc.get("schema"), doc.get("schema_version")
+    _need(schema == SCHEMA, path, f"unknown schema {schema!r} (this refsim reads {SCHEMA!r})")
+    _need(isinstance(version, int) and not isinstance(version, bool) and version == SCHEMA_VERSION, path,
+          f"unknown {SCHEMA} version {version!r} (this refsim reads version {SCHEMA_VERSION}; "
+          "a newer file needs a newer refsim)")
+    for key in ("relative_viscosity", "power_law"):
+        _need(isinstance(doc.get(key), list), path, f"{key} must be a list")
+    for i, e in enumerate(doc["relative_viscosity"]):
+        where = f"{path}: relative_viscosity[{i}]"
+        _check_common(e, where)
+        model = e.get("model")
+        _need(isinstance(model, dict) and model.get("name") == CUBIC_MODEL, where,
+              f"unknown model {model.get('name') if isinstance(model, dict) else model!r} (known: {CUBIC_MODEL})")
+        _num(model.get("parameters"), "k", where)
+        _num(model.get("standard_errors"), "k", where, optional=True)
+        _need(_finite(e.get("body_force")) or e.get("body_force") is None, where, "body_force must be a number or null")
+    for i, e in enumerate(doc["power_law"]):
+        where = f"{path}: power_law[{i}]"
+        _check_common(e, where)
+        model = e.get("model")
+        _need(isinstance(model, dict) and model.get("name") == POWER_LAW_MODEL, where,
+              f"unknown model {model.get('name') if isinstance(model, dict) else model!r} (known: {POWER_LAW_MODEL})")
+        nodes = e.get("nodes")
+        _need(isinstance(nodes, list) and nodes, where, "nodes must be a non-empty list")
+        cs = []
+        for j, nd in enumerate(nodes):
+            cs.append(_num(nd, "c", f"{where}.nodes[{j}]"))
+            _num(nd, "n", f"{where}.nodes[{j}]", positive=True)
+            _num(nd, "M", f"{where}.nodes[{j}]", positive=True)
+            _num(nd, "n_err", f"{where}.nodes[{j}]", optional=True)
+            _num(nd, "M_err", f"{where}.nodes[{j}]", optional=True)
+        _need(all(a < b for a, b in zip(cs, cs[1:])), where, "node concentrations must increase")
+        _need(cs[0] == e["validity"]["c_min"] and cs[-1] == e["validity"]["c_max"], where,
+              "validity must span the nodes")
+    return doc
+
+
+def _check_common(e, where):
+    _need(isinstance(e, dict), where, "must be an object")
+    _need(isinstance(e.get("method"), str), where, "method must be a string")
+    _need(isinstance(e.get("n_particles"), int) and not isinstance(e.get("n_particles"), bool), where,
+          "n_particles must be an integer")
+    _num(e, "resolution_R_over_a", where, positive=True)
+    _need(isinstance(e.get("carrier"), dict) and e["carrier"].get("type") in ("newtonian", "power-law"), where,
+          "carrier.type must be 'newtonian' or 'power-law'")
+    v = e.get("validity")
+    lo, hi = _num(v, "c_min", where), _num(v, "c_max", where)
+    _need(0 <= lo <= hi <= 1, where, f"validity must satisfy 0 <= c_min <= c_max <= 1, got [{lo}, {hi}]")
+
+
+def _label(e) -> str:
+    g = e.get("body_force", _ANY)
+    gs = "" if g is _ANY else (", g = default" if g is None else f", g = {g:g}")
+    return f"{e['method']}, N = {e['n_particles']}{gs}"
+
+
+def _select(entries, what, path, **sel):
+    sel = {k: v for k, v in sel.items() if v is not _ANY}
+    hit = [e for e in entries if all(e.get(k, _ANY) == v for k, v in sel.items())]
+    if len(hit) == 1:
+        return hit[0]
+    have = "; ".join(_label(e) for e in entries) or "none"
+    asked = ", ".join(f"{k}={v!r}" for k, v in sel.items()) or "no selection"
+    if not hit:
+        raise CorrelationError(f"{path}: no {what} entry matches {asked} (the file holds: {have})")
+    raise CorrelationError(f"{path}: {len(hit)} {what} entries match {asked}; choose one with method=, "
+                           f"n_particles=, body_force= (the file holds: {have})")
+
+
+def _out(x):
+    return float(x) if np.ndim(x) == 0 else x
+
+
+class Correlation:
+    """A loaded correlation: ``corr(c)`` is mu_s/mu_f by 1 + 2c + k c^3 for c in :attr:`c_range`.
+
+    Where the file holds a power-law table for the same method and N, :meth:`n` and :meth:`M` (and
+    their standard errors) interpolate it within :attr:`power_law_range`.  Every evaluation accepts a
+    scalar or an array and raises :class:`OutOfRangeError` if any c is outside the fitted range (or
+    not a number): refsim does not extrapolate.
+
+    Attributes: ``method``, ``n_particles``, ``body_force`` (None: the method's default),
+    ``resolution`` (R/a), ``carrier`` (dict), ``k``, ``k_err``, ``c_range``, ``f_p_range``,
+    ``entry`` and ``table`` (the raw JSON objects), ``refsim_version`` (of the export).
+    """
+
+    def __init__(self, entry: dict, table: dict | None, doc: dict, path):
+        self.entry, self.table, self.path = entry, table, str(path)
+        self.refsim_version = doc.get("refsim_version")
+        self.method, self.n_particles = entry["method"], entry["n_particles"]
+        self.body_force = entry.get("body_force")
+        self.resolution = float(entry["resolution_R_over_a"])
+        self.carrier = dict(entry["carrier"])
+        self.k = float(entry["model"]["parameters"]["k"])
+        self.k_err = _num(entry["model"]["standard_errors"], "k", path, optional=True)
+        v = entry["validity"]
+        self.c_range = (float(v["c_min"]), float(v["c_max"]))
+        self.f_p_range = (v.get("f_p_min"), v.get("f_p_max"))
+        if table is not None:
+            nodes = table["nodes"]
+            self._c = np.array([nd["c"] for nd in nodes], float)
+            self._n = np.array([nd["n"] for nd in nodes], float)
+            self._lnM = np.log([nd["M"] for nd in nodes])
+            self._n_se = np.array([_num(nd, "n_err", path, optional=True) for nd in nodes])
+            self._lnM_se = np.array([_num(nd, "M_err", path, optional=True) for nd in nodes]) / np.exp(self._lnM)
+            self.power_law_range = (float(self._c[0]), float(self._c[-1]))
+        else:
+            self.power_law_range = None
+
+    def __repr__(self):
+        return (f"Correlation({_label(self.entry)}, R/a = {self.resolution:g}, k = {self.k:.6g} +- {self.k_err:.2g}, "
+                f"c in [{self.c_range[0]:g}, {self.c_range[1]:g}])")
+
+    @property
+    def has_power_law(self) -> bool:
+        return self.table is not None
+
+    def _check(self, c, rng, what):
+        arr = np.asarray(c, dtype=float)
+        bad = ~((arr >= rng[0]) & (arr <= rng[1]))
+        if np.any(bad):
+            raise OutOfRangeError(
+                f"c = {float(arr[bad].flat[0])!r} is outside the range the {what} was fitted on, "
+                f"[{rng[0]:g}, {rng[1]:g}] ({_label(self.entry)}, R/a = {self.resolution:g}; {self.path}); "
+                "refsim does not extrapolate")
+        return arr
+
+    def __call__(self, c):
+        """mu_s(c)/mu_f = 1 + 2c + k c^3."""
+        c = self._check(c, self.c_range, "relative viscosity")
+        return _out(1 + 2 * c + self.k * c ** 3)
+
+    def stderr(self, c):
+        """Standard error of ``corr(c)`` from that of k: c^3 k_err (NaN if k has none)."""
+        c = self._check(c, self.c_range, "relative viscosity")
+        return _out(c ** 3 * self.k_err)
+
+    def _interp(self, c, which):
+        if self.table is None:
+            raise CorrelationError(f"{self.path}: no power-law table for {self.method}, N = {self.n_particles} "
+                                   "(export a sweep with several --body-forces)")
+        values, se = (self._n, self._n_se) if which == "n" else (self._lnM, self._lnM_se)
+        c = self._check(c, self.power_law_range, "power law (13)")
+        if self._c.size == 1:
+            return np.full(c.shape, values[0]), np.full(c.shape, se[0])
+        i = np.clip(np.searchsorted(self._c, c, side="right") - 1, 0, self._c.size - 2)
+        t = (c - self._c[i]) / (self._c[i + 1] - self._c[i])
+        return (1 - t) * values[i] + t * values[i + 1], np.hypot((1 - t) * se[i], t * se[i + 1])
+
+    def n(self, c):
+        """Behaviour index n(c) of (13), piecewise linear in c between the table's nodes."""
+        return _out(self._interp(c, "n")[0])
+
+    def n_stderr(self, c):
+        """Standard error of n(c): the nodes' errors combined in quadrature with the interpolation weights."""
+        return _out(self._interp(c, "n")[1])
+
+    def M(self, c):
+        """Consistency M(c) of (13) (absolute, reduced units), ln M piecewise linear in c between the nodes."""
+        return _out(np.exp(self._interp(c, "M")[0]))
+
+    def M_stderr(self, c):
+        """Standard error of M(c): M(c) times the interpolated standard error of ln M."""
+        lnM, se = self._interp(c, "M")
+        return _out(np.exp(lnM) * se)
+
+
+def load(path, *, method=_ANY, n_particles=_ANY, body_force=_ANY) -> Correlation:
+    """Load the correlation of one (method, N, body force) from an export file.
+
+    A file with one relative-viscosity entry needs no selection; otherwise select with ``method=``,
+    ``n_particles=`` and ``body_force=`` (None selects the method's default body force).  The power-law
+    table of the same method and N, if any, is attached.  Raises :class:`CorrelationError` for an
+    unreadable file, another schema or version, or a selection that matches none or several entries.
+    """
+    doc = read(path)
+    entry = _select(doc["relative_viscosity"], "relative_viscosity", path, method=method,
+                    n_particles=n_particles, body_force=body_force)
+    tables = [t for t in doc["power_law"] if (t["method"], t["n_particles"]) == (entry["method"], entry["n_particles"])]
+    return Correlation(entry, tables[0] if tables else None, doc, path)
