@@ -212,6 +212,10 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
     kinds = [np.full(n_f, FLUID)]
     masses = [np.full(n_f, mass)]
     bodies = None
+    # Mass and moment of inertia (15) of the solid uniform disk, m_p = rho_p pi R^2 and 1/2 m_p R^2:
+    # the members only discretise the disk's surface for the contact forces.  Summing the members'
+    # own point masses instead would give 0.76-1.22 of 1/2 m_p R^2 depending on R/a (0.875 at R/a = 2),
+    # a property of the discretisation, not of the proppant grain.
     m_p = density_ratio * rho_f * np.pi * R ** 2
     body = [np.full(sum(len(p) for p in parts), -1)]
     if n_p:
