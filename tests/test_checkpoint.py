@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 import refsim
+import toys
 from refsim import checkpoint as C
 from refsim import cli, runner
 from refsim.plugins import get_method
@@ -419,32 +420,10 @@ def test_every_piece_of_state_is_restored(tmp_path, cache):
         np.testing.assert_array_equal(back.sim.nlist.pairs.i, run.sim.nlist.pairs.i)
 
 
-class Toy(refsim.Method):
-    """A small spline-force channel from core pieces only, with a short start-up (``min_time``) so
-    that the adaptive stopping rule is checked from early on (as in test_runner)."""
-    name = "toy"
-
-    def build(self, scene, rng):
-        from refsim.channel import build_channel, set_flow_profile
-        from refsim.forces import SplineForce
-        from refsim.simulation import LeapFrog
-        from refsim.state import FLUID
-        n = scene.n_particles
-        a = 0.3 * np.sqrt(4e4 / n)
-        m, f = 0.09 * 4e4 / n, 0.3 * np.sqrt(4e4 / n)
-        ch = build_channel(n_particles=n, concentration=scene.concentration, spacing=0.98 * a, member_spacing=a,
-                           mass=m, rng=rng, proppant=scene.proppant)
-        set_flow_profile(ch, 0.05)
-        ch.state.v[ch.state.kind == FLUID] += rng.normal(scale=0.05, size=(ch.n_fluid, 2))
-        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
-        sim = Simulation(ch.state, ch.box, [SplineForce(a, f, 2.1 * a)], LeapFrog(0.01 * tstar), gravity=1e-3,
-                         skin=0.3 * a, rng=rng,
-                         info=dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s,
-                                   concentration=ch.concentration, n_proppant=ch.n_proppant,
-                                   default_max_time=50.0, min_time=2.0, y_bounds=ch.y_bounds,
-                                   overlap_tolerance=0.5 * a))
-        sim.speed_limit = 10.0
-        return sim
+class Toy(toys.Toy):
+    """The toy channel of tests/toys.py with a short start-up (``min_time``), so that the adaptive
+    stopping rule is checked from early on."""
+    info_extra = {"min_time": 2.0}
 
 
 def test_an_adaptive_run_resumes_bit_identically(tmp_path, monkeypatch):

@@ -4,37 +4,9 @@ import pytest
 
 import refsim
 from refsim import runner
-from refsim.channel import build_channel, set_flow_profile
-from refsim.forces import SplineForce
-from refsim.interfaces import Method
-from refsim.simulation import DivergenceError, LeapFrog, Simulation
-from refsim.state import FLUID, PROPPANT, WALL
+from refsim.simulation import DivergenceError, Simulation
 
-
-class Toy(Method):
-    """A small spline-force channel assembled from core pieces only (no plugin physics)."""
-    name = "toy"
-
-    def build(self, scene, rng):
-        n = scene.n_particles
-        a = 0.3 * np.sqrt(4e4 / n)
-        m, f = 0.09 * 4e4 / n, 0.3 * np.sqrt(4e4 / n)
-        ch = build_channel(n_particles=n, concentration=scene.concentration, spacing=0.98 * a, member_spacing=a,
-                           mass=m, rng=rng, proppant=scene.proppant)
-        set_flow_profile(ch, 0.05)
-        ch.state.v[ch.state.kind == FLUID] += rng.normal(scale=0.05, size=(ch.n_fluid, 2))
-        forces = [SplineForce(a, f, 2.1 * a)]
-        if ch.bodies is not None:
-            forces.append(SplineForce(a, f, a, kinds=((PROPPANT, PROPPANT),)))
-        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
-        sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
-                         gravity=1e-3, skin=0.3 * a, rng=rng,
-                         info=dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s,
-                                   concentration=ch.concentration, n_proppant=ch.n_proppant,
-                                   default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
-                                   overlap_tolerance=0.5 * a))
-        sim.speed_limit = 10.0
-        return sim
+from toys import Toy  # the toy method, shared with the other runner tests
 
 
 def scene(**kw):

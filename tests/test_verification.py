@@ -26,45 +26,21 @@ import numpy as np
 import pytest
 
 import refsim
+import toys
 from refsim import analysis
-from refsim.channel import build_channel, set_flow_profile
-from refsim.forces import SplineForce
-from refsim.interfaces import ForceModel, Method
+from refsim.channel import build_channel
+from refsim.interfaces import ForceModel
 from refsim.simulation import LeapFrog, Simulation
-from refsim.state import FLUID, PROPPANT
+from refsim.state import PROPPANT
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 # --------------------------------------------------------------------------- stopping rule
-class Toy(Method):
-    """The small spline-force channel of tests/test_runner.py (core pieces only, no plugin
-    physics): N = 400, c = 0.1, seed 3 flows at v_av ~ 0.05, so ``rtol`` and ``rtol |v_av|``
-    differ by a factor 20, and its noise cannot reach 0.5 % within max_time = 50."""
-    name = "toy"
-
-    def build(self, scene, rng):
-        n = scene.n_particles
-        a = 0.3 * np.sqrt(4e4 / n)
-        m, f = 0.09 * 4e4 / n, 0.3 * np.sqrt(4e4 / n)
-        ch = build_channel(n_particles=n, concentration=scene.concentration, spacing=0.98 * a, member_spacing=a,
-                           mass=m, rng=rng, proppant=scene.proppant)
-        set_flow_profile(ch, 0.05)
-        ch.state.v[ch.state.kind == FLUID] += rng.normal(scale=0.05, size=(ch.n_fluid, 2))
-        forces = [SplineForce(a, f, 2.1 * a)]
-        if ch.bodies is not None:
-            forces.append(SplineForce(a, f, a, kinds=((PROPPANT, PROPPANT),)))
-        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
-        sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
-                         gravity=1e-3, skin=0.3 * a, rng=rng,
-                         info=dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s,
-                                   concentration=ch.concentration, n_proppant=ch.n_proppant,
-                                   default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
-                                   overlap_tolerance=0.5 * a,
-                                   # no slow-mode floor: the stopping rule is tested alone
-                                   relaxation_time=None))
-        sim.speed_limit = 10.0
-        return sim
+class Toy(toys.Toy):
+    """The toy channel of tests/toys.py: N = 400, c = 0.1, seed 3 flows at v_av ~ 0.05, so ``rtol`` and
+    ``rtol |v_av|`` differ by a factor 20, and its noise cannot reach 0.5 % within max_time = 50."""
+    info_extra = {"relaxation_time": None}      # no slow-mode floor: the stopping rule is tested alone
 
 
 @pytest.mark.parametrize("rtol,steady", [(0.005, False), (0.05, True), (0.5, True)])
