@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -46,30 +47,51 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
                          "(which cannot be resumed: delete it, or --overwrite)")
 
 
-def _progress_printer(stream=sys.stderr, every: float = 10.0):
-    """Progress of a run on stderr: one updating line on a terminal, a line every ``every`` s otherwise."""
+def _progress_printer(stream=None, every: float = 10.0, tty=None):
+    """Progress of a run (:meth:`refsim.runner.Run.progress_text`: what the stopping rule waits for and
+    an ETA): one updating line on a terminal, a line every ``every`` s otherwise, and the last line
+    when the run ends.  A stream that breaks (``2>&1 | head``) silences it; the run goes on."""
+    import shutil
     import time
-    tty = hasattr(stream, "isatty") and stream.isatty()
+    stream = sys.stderr if stream is None else stream
+    tty = (hasattr(stream, "isatty") and stream.isatty()) if tty is None else tty
     last = [-1e9]
+    broken = [False]
 
     def show(run):
         now = time.monotonic()
-        if not (tty or run.done or now - last[0] >= every):
+        if broken[0] or not (tty or run.done or now - last[0] >= every):
             return
         last[0] = now
-        sim = run.sim
-        frac = sim.step_count / max(run.max_steps, 1)
-        v = run.com.v[-1] if run.com.v else float("nan")
-        rate = sim.state.n * sim.step_count / run.wall_seconds if run.wall_seconds else 0.0
-        msg = (f"step {sim.step_count}/{run.max_steps} ({100 * frac:5.1f}%)  t = {sim.time:.4g}  "
-               f"v_com = {v:.5g}  {rate / 1e6:.2f} M particle-steps/s")
-        if run.done:
-            msg += f"  [{run.stopped_because}]"
-        if tty:
-            print("\r" + msg.ljust(110), end="\n" if run.done else "", file=stream, flush=True)
-        else:
-            print(msg, file=stream, flush=True)
+        msg = run.progress_text()
+        try:
+            if tty and not run.done:
+                cols = max(shutil.get_terminal_size((120, 24)).columns - 1, 40)
+                print("\r" + msg[:cols].ljust(cols), end="", file=stream, flush=True)
+            else:
+                print(("\r" if tty else "") + msg, file=stream, flush=True)
+        except (BrokenPipeError, ValueError):  # a closed pipe or stream: stop reporting, keep running
+            broken[0] = True
     return show
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null after its reader went away (``refsim ... | head``), so that later
+    writes and the flush at exit do not raise BrokenPipeError again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _say(text: str = "") -> None:
+    """Print a line of results; a closed stdout (``| head``) drops it and the work goes on."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        _quiet_stdout()
 
 
 def add_run_length_arguments(p, what: str = "the run") -> None:
@@ -98,7 +120,8 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
 
 def _add_run(sub):
     p = sub.add_parser("run", help="run one channel scene", description=(
-        "Run one channel scene (section 4) and write DIR/result.json and DIR/arrays.npz. "
+        "Run one channel scene (section 4) and write DIR/result.json, DIR/arrays.npz and the picture "
+        "DIR/run.png (profile against (9), v(t) with the steady window, the disks). "
         "Without --steps/--time the run stops at steady state once v_av is known to --rtol. "
         "Given --rtol R (and no --steps/--time), the run is planned first: N (unless --particles), the time "
         "step and the averaging window are chosen from the measured work-precision data and the scaling "
@@ -118,6 +141,7 @@ def _add_run(sub):
     p.add_argument("--overwrite", action="store_true", help="replace another scene's result in --out")
     p.add_argument("--checkpoint-every", type=int, dest="checkpoint_every", help="checkpoint every K steps")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-plot", action="store_true", dest="no_plot", help="do not draw DIR/run.png")
 
 
 def cmd_run(a) -> int:
@@ -137,20 +161,125 @@ def cmd_run(a) -> int:
             from .plan import describe, plan_fields
             plan, fields = plan_fields(a.scene, **fields)
             if plan is not None:
-                print(describe(plan), flush=True)
+                _say(describe(plan))
         res = refsim.run(a.scene, out=a.out, progress=progress, checkpoint_every=a.checkpoint_every,
                          overwrite=a.overwrite, **fields)
         out = a.out
-    print(f"{res.method}: c = {res.concentration:.4f} ({res.n_proppant} disks), N = {res.n_particles} "
-          f"({res.n_total} particles with walls and members), "
-          f"{res.steps} steps of dt = {res.dt:.4g} (t = {res.time:.4g}), {res.stopped_because}")
-    print(f"v_av   = {res.v_av:.6g} +- {res.v_av_stderr:.2g}  (steady from t = {res.steady_from_time:.4g})")
-    print(f"mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}  (eq. 12, w = {res.channel_width:.4g}, "
-          f"f_p = {res.f_p:.4g})")
-    print(f"parabola deviation = {res.parabola_deviation:.3g}, hydrodynamic width = {res.hydrodynamic_width:.4g}")
-    print(f"{res.wall_seconds:.1f} s, {res.particle_steps_per_second / 1e6:.2f} M particle-steps/s; "
-          f"wrote {Path(out) / 'result.json'}")
+    wrote = [Path(out) / "result.json"]
+    if not a.no_plot:
+        png = draw_run(res, Path(out))
+        wrote += [png] if png is not None else []
+    _say(f"{res.method}: c = {res.concentration:.4f} ({res.n_proppant} disks), N = {res.n_particles} "
+         f"({res.n_total} particles with walls and members), "
+         f"{res.steps} steps of dt = {res.dt:.4g} (t = {res.time:.4g}), {res.stopped_because}")
+    _say(f"v_av   = {res.v_av:.6g} +- {res.v_av_stderr:.2g}  (steady from t = {res.steady_from_time:.4g})")
+    _say(f"mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}  (eq. 12, w = {res.channel_width:.4g}, "
+         f"f_p = {res.f_p:.4g})")
+    _say(f"parabola deviation = {res.parabola_deviation:.3g}, hydrodynamic width = {res.hydrodynamic_width:.4g}")
+    _say(f"{res.wall_seconds:.1f} s, {res.particle_steps_per_second / 1e6:.2f} M particle-steps/s; "
+         f"wrote {', '.join(str(p) for p in wrote)}")
     return 0
+
+
+RUN_PNG = "run.png"
+
+
+def draw_run(res, folder: Path):
+    """Draw ``folder/run.png`` (:func:`refsim.plots.run_summary`); return its path, or None with a
+    warning on stderr if it cannot be drawn (the result itself is saved before and kept)."""
+    try:
+        from . import plots
+        path = Path(folder) / RUN_PNG
+        plots.run_summary(res, path)
+        return path
+    except Exception as exc:  # noqa: BLE001 - a picture is never worth a result
+        try:
+            print(f"refsim: warning: could not draw {Path(folder) / RUN_PNG} ({type(exc).__name__}: {exc}); "
+                  f"the result is saved", file=sys.stderr, flush=True)
+        except (BrokenPipeError, ValueError):
+            pass
+        return None
+
+
+def _add_plot(sub):
+    p = sub.add_parser("plot", help="draw the PNG of a run folder, or of every run and mu_rel of a sweep folder",
+                       description=(
+                           "Draw the picture of a finished run: DIR/run.png (the profile against the "
+                           "parabola (9) and its residual, v(t) with the steady window, the disks). For a "
+                           "sweep folder (holding sweep.json): DIR/relative_viscosity.png from summary.csv "
+                           "and run.png in every finished run folder."))
+    p.add_argument("folder", metavar="DIR", help="a run folder (result.json) or a sweep folder (sweep.json)")
+    p.add_argument("--summary-only", action="store_true", dest="summary_only",
+                   help="sweep folder: only relative_viscosity.png, no run.png per run")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_plot(a) -> int:
+    from .result import Result
+    folder = Path(a.folder)
+    if (folder / "result.json").is_file():
+        try:
+            res = Result.load(folder)
+        except (OSError, ValueError, TypeError) as exc:
+            raise SceneError("DIR", str(folder), f"a folder with a readable result.json ({exc})") from None
+        png = draw_run(res, folder)
+        if png is None:
+            return 1
+        _say(f"wrote {png}")
+        return 0
+    if (folder / "sweep.json").is_file():
+        return _plot_sweep(folder, a.summary_only)
+    raise SceneError("DIR", str(folder), "a run folder (holding result.json) or a sweep folder (holding sweep.json)")
+
+
+def _plot_sweep(folder: Path, summary_only: bool) -> int:
+    import csv
+    import math
+    from . import plots
+    from .result import Result
+    failed = 0
+    summary = folder / "summary.csv"
+    if summary.is_file():
+        with open(summary, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        groups: dict = {}
+        for r in rows:
+            key = (r["method"], r["n_particles"], r.get("body_force", ""))
+            groups.setdefault(key, []).append(r)
+
+        def num(x):
+            try:
+                return float(x)
+            except (TypeError, ValueError):
+                return math.nan
+        series = []
+        for k, ((method, n, g), rs) in enumerate(sorted(groups.items())):
+            rs = sorted(rs, key=lambda r: num(r["concentration"]))
+            label = f"{method}, N = {n}" + (f", g = {g}" if g and g != "default" else "")
+            series.append((label, [num(r["concentration"]) for r in rs], [num(r["mu_rel"]) for r in rs],
+                           plots.nan_to_zero([num(r["mu_rel_std"]) for r in rs]), "osd^v"[k % 5],
+                           plots.COLORS.get(method, f"C{k}")))
+        path = folder / "relative_viscosity.png"
+        plots.relative_viscosity([("relative viscosity", series)], path,
+                                 caption=f"{folder}: mean ± std over seeds (summary.csv)")
+        _say(f"wrote {path}")
+    else:
+        _say(f"{summary} not found (no finished sweep yet): no relative_viscosity.png")
+    if not summary_only:
+        runs = sorted(p.parent for p in (folder / "runs").glob("*/result.json"))
+        n = 0
+        for run in runs:
+            try:
+                res = Result.load(run)
+            except (OSError, ValueError, TypeError):
+                failed += 1
+                continue
+            if draw_run(res, run) is None:
+                failed += 1
+            else:
+                n += 1
+        _say(f"wrote {RUN_PNG} in {n} run folder(s) of {folder / 'runs'}" + (f"; {failed} failed" if failed else ""))
+    return 1 if failed else 0
 
 
 def cmd_methods(a) -> int:
@@ -180,10 +309,19 @@ def build_parser() -> argparse.ArgumentParser:
         except ImportError:
             continue
         module.add_parser(sub)
+    _add_plot(sub)
     return p
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # the reader of stdout went away (`refsim ... | head`): stop quietly
+        _quiet_stdout()
+        return 141           # 128 + SIGPIPE, what a shell reports for a command killed by the pipe
+
+
+def _main(argv=None) -> int:
     parser = build_parser()
     try:
         a = parser.parse_args(argv)
@@ -197,11 +335,17 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("refsim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
     except Exception as exc:  # DivergenceError and friends: one clear line, no traceback
+        from .runner import MethodContractError
         from .simulation import DivergenceError
         if isinstance(exc, DivergenceError):
             print(f"refsim: error: {exc}", file=sys.stderr)
             return 3
+        if isinstance(exc, MethodContractError):
+            print(f"refsim: error: {exc}", file=sys.stderr)
+            return 1
         raise
 
 

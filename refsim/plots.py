@@ -178,3 +178,73 @@ def snapshots(panels, path, caption=None) -> None:
         ax.set_axis_off()
     axes[0].legend(fontsize=7, loc="upper right", markerscale=2)
     save(fig, path, caption)
+
+
+def run_summary(res, path) -> None:
+    """The picture of one run (``refsim run`` writes it as ``DIR/run.png``; ``refsim plot DIR``).
+
+    ``res`` is a :class:`refsim.Result` (with its ``series``).  Panels: the time-averaged profile
+    against the Poiseuille parabola (9) of the measured mu_eff (the parabola of the same v_av, no
+    free parameter), and its residual with the layers' standard errors; the centre-of-mass velocity
+    against time with the steady window (what v_av averages) shaded and v_av +- its standard error;
+    with proppant the disks at the end of the run, otherwise the key numbers.
+    """
+    from matplotlib.patches import Circle, Rectangle
+    fig, axes = _figure(2, 2, size=(4.8, 3.6))
+    a_prof, a_res, a_com, a_last = axes
+    w, f_p, mu = float(res.channel_width), float(res.f_p), float(res.mu_eff)
+    y = np.asarray(res.profile.get("y", []), float)
+    v = np.asarray(res.profile.get("v", []), float)
+    err = nan_to_zero(res.profile.get("v_stderr", np.zeros(len(y))))
+    yy = np.linspace(0.0, w, 200)
+    ok = np.isfinite(mu) and mu > 0 and len(y) > 0
+    poiseuille = (lambda q: f_p / (2.0 * mu) * q * (w - q)) if ok else (lambda q: np.full_like(q, np.nan))
+    if len(y):
+        a_prof.errorbar(y / w, v, yerr=err, fmt="o", ms=3, capsize=2, color="C0", label="measured (layers)")
+    a_prof.plot(yy / w, poiseuille(yy), "k--", lw=1, label=r"(9) with $\mu_{eff}$ (same $v_{av}$)")
+    a_prof.set(xlabel="y / w", ylabel="velocity $v_x$", title="time-averaged profile")
+    a_prof.set_ylim(bottom=0)
+    a_prof.legend(fontsize=7, loc="lower center")
+    if len(y):
+        a_res.errorbar(y / w, v - poiseuille(y), yerr=err, fmt="o", ms=3, capsize=2, color="C0")
+    a_res.axhline(0.0, color="k", lw=0.8)
+    a_res.set(xlabel="y / w", ylabel="profile - (9)",
+              title=f"residual (parabola deviation {float(res.parabola_deviation):.3g})")
+    t = np.asarray(res.series.get("time", []), float)
+    vc = np.asarray(res.series.get("com_velocity", []), float)
+    if len(t):
+        step = max(1, len(t) // 20000)           # enough points for the eye, a cheap PNG
+        a_com.plot(t[::step], vc[::step], lw=0.6, color="C0", label="centre-of-mass velocity")
+        t0, t1 = float(res.steady_from_time), float(t[-1])
+        a_com.axvspan(t0, t1, color="C1", alpha=0.15, lw=0, label="steady window (averaged)")
+        if np.isfinite(res.v_av):
+            a_com.plot([t0, t1], [res.v_av, res.v_av], "-", color="C1", lw=1.5,
+                       label=f"v_av = {res.v_av:.4g} ± {res.v_av_stderr:.2g}")
+        a_com.legend(fontsize=7)
+    else:
+        a_com.text(0.5, 0.5, "no time series\n(closed-form method)", ha="center", va="center",
+                   transform=a_com.transAxes)
+    a_com.set(xlabel="time t", ylabel="$v_x$ of the centre of mass", title="v(t) and the steady window")
+    xy = np.asarray(res.series.get("proppant_xy", np.zeros((0, 2))), float).reshape(-1, 2)
+    radius = np.broadcast_to(np.asarray(res.series.get("proppant_radius", 0.0), float), (len(xy),))
+    if len(xy):
+        a_last.add_patch(Rectangle((0, 0), w, w, fill=False, lw=1, ec="0.3"))
+        for (cx, cy), r in zip(xy, radius):
+            for dx in (-w, 0.0, w):                 # periodic along x: draw the images that show
+                if -r < cx + dx < w + r:
+                    a_last.add_patch(Circle((cx + dx, cy), r, color="#a50f15", alpha=0.8, lw=0))
+        a_last.set(xlim=(0, w), ylim=(-0.03 * w, 1.03 * w), aspect="equal", xlabel="x (flow)", ylabel="y",
+                   title=f"{len(xy)} disks at t = {float(res.time):.4g} (c = {float(res.concentration):.3g})")
+    else:
+        a_last.set_axis_off()
+        rows = [("method", res.method), ("c placed", f"{float(res.concentration):.4g}"),
+                ("N", res.n_particles), ("steps", f"{res.steps} of dt = {float(res.dt):.4g}"),
+                ("v_av", f"{res.v_av:.6g} ± {res.v_av_stderr:.2g}"),
+                ("mu_eff (12)", f"{res.mu_eff:.6g} ± {res.mu_eff_stderr:.2g}"),
+                ("w", f"{w:.4g}"), ("stopped", textwrap.fill(str(res.stopped_because), 40))]
+        a_last.text(0.02, 0.98, "\n".join(f"{k}: {val}" for k, val in rows), va="top", ha="left",
+                    fontsize=8, family="monospace", transform=a_last.transAxes)
+    caption = (f"{res.method}, c = {float(res.concentration):.3g} ({res.n_proppant} disks), "
+               f"N = {res.n_particles}, seed {res.seed}: v_av = {res.v_av:.5g} ± {res.v_av_stderr:.2g}, "
+               f"mu_eff = {res.mu_eff:.5g} ± {res.mu_eff_stderr:.2g}; {res.stopped_because}")
+    save(fig, path, caption)

@@ -456,7 +456,8 @@ def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, exi
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("reproduce", help="the paper's figures 2-7 (PNG + CSV)", description=(
+    p = sub.add_parser("reproduce", help="the paper's figures 4-7 and snapshots (2-3), the resolution study, "
+                       "the power-law carrier (PNG + CSV)", description=(
         "Run the sweep a figure needs into DIR/sweep (fig7 also DIR/sweep_2N), resuming an interrupted one, "
         "and write DIR/<fig>.png and DIR/<fig>.csv. figs 4-6 share one sweep; sizes: refsim.reproduce.PRESETS."))
     p.add_argument("figure", choices=FIGURES + ("all",))

@@ -51,10 +51,17 @@ class Result:
     n_proppant: int = 0
     concentration_requested: float = 0.0
     stopped_because: str = ""
+    #: the rule the run followed: ``"steps"``, ``"time"``, ``"until_steady"`` (also for a scene that
+    #: gives neither steps nor time: ``scene.until_steady`` is what was asked), ``"closed form"``
+    stopping_rule: str = ""
     scene: dict = field(default_factory=dict)
     parameters: dict = field(default_factory=dict)
     snapshots: list = field(default_factory=list)
     series: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if not self.stopping_rule and self.stopped_because == "closed form":
+            self.stopping_rule = "closed form"
 
     def to_dict(self, with_series: bool = False) -> dict:
         d = asdict(self)

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import math
+import numbers
 import time as _time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +26,129 @@ def _version() -> str:
     return __version__
 
 
+# ------------------------------------------------------------------------- the method -> runner contract
+class MethodContractError(RuntimeError):
+    """A method's ``build`` returned a :class:`~refsim.simulation.Simulation` that breaks the contract
+    the runner relies on (:data:`INFO_CONTRACT`): a bug in the method, not in the scene.
+
+    ``method`` names the method, ``key`` the ``sim.info`` key (or ``"speed_limit"``) at fault."""
+
+    def __init__(self, method: str, key: str, problem: str, purpose: str):
+        self.method, self.key = method, key
+        super().__init__(f"method {method!r} broke the runner's contract: {problem}; the runner needs it "
+                         f"for {purpose} (docs/plugins.md, section 3)")
+
+    def __reduce__(self):  # picklable across process pools
+        return (_contract_error, (self.method, self.key, str(self)))
+
+
+def _contract_error(method, key, message):
+    exc = MethodContractError.__new__(MethodContractError)
+    exc.method, exc.key = method, key
+    RuntimeError.__init__(exc, message)
+    return exc
+
+
+class MethodContractWarning(UserWarning):
+    """A key of ``sim.info`` the runner can do without, at a cost the warning names."""
+
+
+def _number(lo=None, hi=None, lo_open=False, integer=False):
+    """A check: None for a finite (integer) number within the bounds, else what is wanted."""
+    bounds = ([f"{'>' if lo_open else '>='} {lo:g}"] if lo is not None else []) + \
+        ([f"<= {hi:g}"] if hi is not None else [])
+    want = ("an integer" if integer else "a finite number") + (" " + " and ".join(bounds) if bounds else "")
+
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral if integer else numbers.Real):
+            return want
+        v = float(v)
+        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or \
+                (hi is not None and v > hi):
+            return want
+        return None
+    return check
+
+
+def _y_bounds(v):
+    try:
+        lo, hi = (float(x) for x in v)
+    except (TypeError, ValueError):
+        return "a pair (lo, hi) of numbers"
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        return "a pair (lo, hi) of finite numbers with lo < hi"
+    return None
+
+
+def _tau(v):
+    return None if v is None else _number(0.0, lo_open=True)(v)
+
+
+#: What the runner reads from ``sim.info``: ``key: (when required, what for, check)``.  ``"always"``
+#: keys must be present; ``"with proppant"`` ones when the simulation has rigid bodies;
+#: ``"recommended"`` ones are warned about (:class:`MethodContractWarning`) when missing; the rest
+#: have the default in the "what for" text.  Checked by :func:`check_info` when ``build`` returns.
+INFO_CONTRACT = {
+    "channel_width": ("always", "w, the width in mu_eff = f_p w^2 / (12 v_av) (12) and the range of the "
+                      "profile layers", _number(0.0, lo_open=True)),
+    "f_p": ("always", "the driving force per area f_p of (12) (rho_f g0, the same at every c)", _number(0.0)),
+    "density": ("always", "rho_s of (33), reported in result.json", _number(0.0, lo_open=True)),
+    "concentration": ("always", "the placed proppant fraction c, reported in result.json", _number(0.0, 1.0)),
+    "n_proppant": ("always", "the number of disks, reported in result.json", _number(0, integer=True)),
+    "default_max_time": ("always", "the cap on simulated time of an until-steady run without max_time",
+                         _number(0.0, lo_open=True)),
+    "min_time": ("always", "the bound on the start-up transient: an until-steady run averages and tests "
+                 "for steady state only after it", _number(0.0)),
+    "y_bounds": ("always", "the band (lo, hi) mobile particles must stay in: the divergence watch's "
+                 "check for particles through a wall", _y_bounds),
+    "overlap_tolerance": ("with proppant", "the overlap of two disks the divergence watch allows",
+                          _number(0.0)),
+    "relaxation_time": ("recommended", "the relaxation time tau of the slowest mode: the slow-mode floor "
+                        "of v_av_stderr and the shortest averaging window of an until-steady run", _tau),
+    "sample_every": ("optional", "steps between centre-of-mass samples (default 1)", _number(1, integer=True)),
+    "profile_every": ("optional", "steps between profile samples (default 5)", _number(1, integer=True)),
+    "channel_width_definition": ("optional", "the convention of w in words (default 'w = n a0')",
+                                 lambda v: None if isinstance(v, str) else "a string"),
+    "parameters": ("optional", "every physical parameter used, written to result.json (default {})",
+                   lambda v: None if isinstance(v, dict) else "a dict"),
+}
+
+
+def check_info(sim, method_name: str = "?") -> None:
+    """Check the :class:`~refsim.simulation.Simulation` a method's ``build`` returned against
+    :data:`INFO_CONTRACT` and its ``speed_limit``; raise :class:`MethodContractError` naming the first
+    missing or bad key and what it is for, warn (:class:`MethodContractWarning`) for a missing
+    ``relaxation_time``."""
+    info = getattr(sim, "info", None)
+    if not isinstance(info, dict):
+        raise MethodContractError(method_name, "info", "sim.info is not a dict", "everything it reports")
+    bodies = getattr(sim, "bodies", None)
+    has_bodies = bodies is not None and getattr(bodies, "n", 0) > 0
+    for key, (when, purpose, check) in INFO_CONTRACT.items():
+        if key not in info:
+            if when == "always" or (when == "with proppant" and has_bodies):
+                raise MethodContractError(method_name, key, f"sim.info lacks {key!r}"
+                                          + (" (the simulation has rigid bodies)" if when != "always" else ""),
+                                          purpose)
+            if when == "recommended":
+                warnings.warn(f"method {method_name!r}: sim.info has no {key!r} ({purpose}), so its error "
+                              f"bars are blocking-only, 3-4x too small for a fluctuating particle fluid; set "
+                              f"it, or set it to None for a method without a fluctuating slow mode "
+                              f"(docs/plugins.md, section 3)", MethodContractWarning, stacklevel=2)
+            continue
+        if when == "with proppant" and not has_bodies:
+            continue
+        problem = check(info[key])
+        if problem:
+            raise MethodContractError(method_name, key, f"sim.info[{key!r}] = {info[key]!r} is not {problem}",
+                                      purpose)
+    limit = getattr(sim, "speed_limit", None)
+    if _number(0.0, lo_open=True)(limit):
+        raise MethodContractError(method_name, "speed_limit", f"sim.speed_limit = {limit!r} is not a finite "
+                                  "number > 0", "the divergence watch's check for particles faster than the "
+                                  "method can follow (e.g. 5 sound speeds)")
+
+
 class Run:
     """A simulation with its observers and stopping rule; saved as a data-only checkpoint
     (:meth:`save_checkpoint`, :func:`load_checkpoint`).
@@ -36,7 +161,13 @@ class Run:
     starts before MSER's search limit and spans at least one relaxation time, the two halves of that part agree (:meth:`halves_agree`), and
     the standard error of its mean (blocking, bounded below by :meth:`slow_mode_floor`) is
     below ``rtol * |mean|``; it stops anyway at ``max_time``.
+
+    :attr:`status` holds what the last steady-state check found (what the rule still waits for,
+    the relative standard error, the window); :meth:`progress_text` and :meth:`eta` report it.
     """
+
+    #: not saved in a checkpoint (rebuilt by the next check after a resume)
+    checkpoint_transient = ("status",)
 
     def __init__(self, method, scene, sim):
         self.method_name = method.name
@@ -67,6 +198,7 @@ class Run:
         self.wall_seconds = 0.0
         self.stopped_because = ""
         self.done = False
+        self.status = {}
 
     # ---------------------------------------------------------------------------
     def steady_estimate(self):
@@ -145,16 +277,7 @@ class Run:
             sim.run(n)
             self.wall_seconds += _time.perf_counter() - t0
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
-                est, start = self.steady_estimate()
-                err = max(est.stderr, self.slow_mode_floor(start)) if est is not None else np.inf
-                # a start at MSER's search limit (half the series after min_time) means "not steady yet"
-                first = self.transient_index()
-                if est is not None and start - first < 0.45 * (len(self.com.v) - first) and \
-                        self.window_long_enough(start) and \
-                        err <= self.scene.rtol * abs(est.mean) and self.halves_agree(start):
-                    self.stopped_because = (f"steady state with relative standard error "
-                                            f"{err / abs(est.mean):.3g} <= rtol {self.scene.rtol}")
-                    self.done = True
+                self.check_steady()
             if sim.step_count >= self.max_steps and not self.done:
                 self.stopped_because = ("reached the requested length" if not self.adaptive else
                                         "reached max_time before the asked accuracy")
@@ -170,10 +293,132 @@ class Run:
                 last_report = _time.monotonic()
         return self
 
+    def check_steady(self) -> bool:
+        """The steady-state test of an until-steady run (see the class docstring); sets :attr:`done`
+        and :attr:`stopped_because` when it passes, and :attr:`status` either way."""
+        est, start = self.steady_estimate()
+        floor = self.slow_mode_floor(start) if est is not None else 0.0
+        err = max(est.stderr, floor) if est is not None else np.inf
+        t, v = self.com.arrays()
+        rtol = self.scene.rtol
+        status = {"time": float(self.sim.time), "rtol": rtol}
+        if est is None:
+            status["waiting"] = "samples after min_time"
+            self.status = status
+            return False
+        mean = abs(float(est.mean))
+        t0 = float(t[min(start, len(t) - 1)])
+        status.update(window_from=t0, window=float(t[-1]) - t0,
+                      rel_err=float(err / mean) if mean else np.inf,
+                      blocking_rel=float(est.stderr / mean) if mean else np.inf,
+                      std_rel=float(np.std(v[start:], ddof=1) / mean) if mean and len(v) - start > 1 else np.inf)
+        # a start at MSER's search limit (half the series after min_time) means "not steady yet"
+        first = self.transient_index()
+        tau = self.sim.info.get("relaxation_time")
+        if not start - first < 0.45 * (len(self.com.v) - first):
+            status["waiting"] = "a steady part (the series after min_time still drifts)"
+        elif not self.window_long_enough(start):
+            status["waiting"] = f"a window of one relaxation time ({status['window']:.4g} of {tau:.4g})"
+        elif not err <= rtol * abs(est.mean):
+            status["waiting"] = f"relative standard error <= rtol {rtol:g}"
+        elif not self.halves_agree(start):
+            status["waiting"] = "the two halves of the window to agree (a slow drift)"
+        else:
+            self.stopped_because = (f"steady state with relative standard error "
+                                    f"{err / abs(est.mean):.3g} <= rtol {rtol}")
+            self.done = True
+        self.status = status
+        return self.done
+
+    def eta(self):
+        """``(simulated time still to run, basis)``: a prediction, not a promise.
+
+        Fixed length: the steps left.  Until steady: after a check, the variance law of the planner
+        (:mod:`refsim.plan`), relative standard error ``~ A / sqrt(T)`` over a window T, with A from
+        this run (blocking ``B / sqrt(T)``, slow-mode floor ``s sqrt(2 tau / T)``) and at least one
+        relaxation time; before it, the planner's prediction for the scene (measured methods), or at
+        least the rest of the transient.  Never beyond ``max_time``.
+        """
+        sim = self.sim
+        left_cap = max(self.max_steps - sim.step_count, 0) * sim.dt
+        if self.done:
+            return 0.0, "done"
+        if not self.adaptive:
+            return left_cap, "fixed length"
+        st = self.status or {}
+        rtol = self.scene.rtol
+        if "rel_err" in st and np.isfinite(st["rel_err"]) and st["window"] > 0:
+            T = st["window"]
+            tau = self.sim.info.get("relaxation_time") or 0.0
+            need = T * (st["blocking_rel"] / rtol) ** 2
+            if tau and st["std_rel"] > rtol:
+                need = max(need, 2.0 * tau * (st["std_rel"] / rtol) ** 2)
+            need = max(need, tau)
+            return min(max(need - T, 0.0), left_cap), "A/sqrt(T) from this run"
+        transient_left = max(float(sim.info.get("min_time", 0.0)) - sim.time, 0.0)
+        if "planned_total" not in st:
+            st["planned_total"] = self._planned_total()
+            self.status = st
+        if st["planned_total"] is not None:
+            return min(max(st["planned_total"] - sim.time, transient_left), left_cap), "planner's model"
+        return min(transient_left, left_cap), "at least the transient"
+
+    def _planned_total(self):
+        """The planner's predicted run length for this scene, or None (a method it has no data for)."""
+        try:
+            from .plan import MEASURED, predict
+            sc = self.scene
+            if (self.method_name, 0.15 if sc.concentration > 0 else 0.0) not in MEASURED:
+                return None
+            return float(predict(self.method_name, sc.concentration, sc.rtol, sc.n_particles,
+                                 dt=self.sim.dt)["total"])
+        except Exception:  # noqa: BLE001 - an estimate only
+            return None
+
+    def progress_text(self) -> str:
+        """One line on where the run is and what its stopping rule waits for, with an ETA."""
+        sim, info = self.sim, self.sim.info
+        v = self.com.v[-1] if self.com.v else float("nan")
+        rate = sim.state.n * sim.step_count / self.wall_seconds if self.wall_seconds else 0.0
+        tail = f"v_com = {v:.5g}, {rate / 1e6:.2f} M particle-steps/s"
+        if self.done:
+            return (f"done at t = {sim.time:.4g} (step {sim.step_count}): {self.stopped_because}; {tail}, "
+                    f"{self.wall_seconds:.1f} s")
+        left, basis = self.eta()
+        per_wall = sim.time / self.wall_seconds if self.wall_seconds and sim.time else 0.0
+        eta = f"ETA {format_seconds(left / per_wall)} ({basis})" if per_wall else "ETA ?"
+        if not self.adaptive:
+            frac = sim.step_count / max(self.max_steps, 1)
+            return (f"step {sim.step_count}/{self.max_steps} ({100 * frac:.1f} %), t = {sim.time:.4g}; "
+                    f"{tail}; {eta}")
+        cap = f"cap t = {self.max_steps * sim.dt:.4g}"
+        min_time = float(info.get("min_time", 0.0))
+        st = self.status or {}
+        if sim.time < min_time - 1e-9 * sim.dt:
+            head = (f"t = {sim.time:.4g}: start-up transient, averaging from t = {min_time:.4g} (min_time)")
+        elif "rel_err" in st:
+            head = (f"t = {sim.time:.4g}: relative standard error {st['rel_err']:.3g}, asked rtol "
+                    f"{self.scene.rtol:g} (window from t = {st['window_from']:.4g})")
+            if not st["waiting"].startswith("relative standard error"):
+                head += f", waiting for {st['waiting']}"
+        elif "waiting" in st:
+            head = f"t = {sim.time:.4g}: waiting for {st['waiting']}"
+        else:
+            head = f"t = {sim.time:.4g}: transient over, first steady-state check due"
+        return f"{head}; {tail}; {eta}, {cap}"
+
     def save_checkpoint(self, folder) -> None:
         """Write ``folder/checkpoint.npz`` atomically (:mod:`refsim.checkpoint`)."""
         _ck.save(Path(folder) / CHECKPOINT, self, self.scene, step=int(self.sim.step_count),
                  time=float(self.sim.time), done=bool(self.done))
+
+    @property
+    def stopping_rule(self) -> str:
+        """``"steps"``, ``"time"`` or ``"until_steady"``: the rule the run follows (a scene without
+        ``steps`` or ``time`` runs until steady, whether or not it says ``until_steady``)."""
+        if self.adaptive:
+            return "until_steady"
+        return "steps" if self.scene.steps is not None else "time"
 
     # ---------------------------------------------------------------------------
     def result(self) -> Result:
@@ -194,6 +439,10 @@ class Run:
         zeros = getattr(fit, "zeros", (np.nan, np.nan))
         width = float(abs(zeros[1] - zeros[0])) if np.all(np.isfinite(zeros)) else float("nan")
         n = sim.state.n
+        disks = {}
+        if sim.bodies is not None and sim.bodies.n:
+            disks = {"proppant_xy": np.array(sim.bodies.pos, dtype=float),
+                     "proppant_radius": np.array(sim.bodies.radius, dtype=float)}
         return Result(
             method=self.method_name, concentration=float(info["concentration"]),
             n_particles=int(scene.n_particles), n_total=int(n), seed=int(scene.seed), steps=int(sim.step_count), dt=float(sim.dt),
@@ -208,16 +457,35 @@ class Run:
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
             v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.get("n_proppant", 0)),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
+            stopping_rule=self.stopping_rule,
             scene=scene.to_dict(), parameters=dict(info.get("parameters", {})),
             snapshots=list(self.profile.snapshots),
             series={"time": t, "com_velocity": v,
-                    **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {})},
+                    **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {}),
+                    **disks},
         )
 
 
+def format_seconds(s: float) -> str:
+    """``42 s``, ``3 min 5 s``, ``2 h 10 min``."""
+    if not np.isfinite(s):
+        return "?"
+    s = max(float(s), 0.0)
+    if s < 1:
+        return "< 1 s"
+    if s < 60:
+        return f"{s:.0f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60)} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60)} min"
+
+
 def start_run(method, scene) -> Run:
+    """Build ``scene`` with ``method`` (its rng from the scene's seed) and check what ``build``
+    returned against the runner's contract (:func:`check_info`) before any step."""
     rng = np.random.default_rng(scene.seed)
     sim = method.build(scene, rng)
+    check_info(sim, getattr(method, "name", type(method).__name__))
     return Run(method, scene, sim)
 
 

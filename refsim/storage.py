@@ -5,6 +5,7 @@ import io
 import json
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +17,37 @@ def temp_files(path) -> list[Path]:
     return sorted(path.parent.glob(f".{path.name}.*.tmp"))
 
 
+_UMASK_LOCK = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process umask, read without changing it where the system tells it (Linux
+    ``/proc/self/status``); elsewhere set and restored at once under a lock."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
 def atomic_write(path, write) -> None:
     """Create ``path`` atomically: ``write(fh)`` fills a temporary file in the same folder, which is
     fsynced and renamed over ``path`` (then the folder is fsynced).  A kill at any moment leaves
-    the old file or the new one, never a mix (at worst a stray ``.NAME.*.tmp``, see :func:`temp_files`)."""
+    the old file or the new one, never a mix (at worst a stray ``.NAME.*.tmp``, see :func:`temp_files`).
+    The file gets the mode ``open()`` would give it, ``0o666 & ~umask``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
+            if hasattr(os, "fchmod"):  # mkstemp makes 0600 whatever the umask; open() would give 0666 & ~umask
+                os.fchmod(fh.fileno(), 0o666 & ~current_umask())
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())

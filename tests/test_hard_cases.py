@@ -118,7 +118,8 @@ def test_too_few_particles_for_a_disk(method):
 def test_divergence_from_an_absurd_time_step_is_caught():
     sc, sim = build(method="pd", n_particles=400, seed=0, steps=1)
     sim.integrator.dt *= 50.0
-    with pytest.raises(DivergenceError) as e:
+    # the blow-up is the point: its overflow and NaN warnings are expected, not failures
+    with pytest.raises(DivergenceError) as e, np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         sim.run(200)
     assert e.value.step <= 200 and "likely cause" in str(e.value)
 

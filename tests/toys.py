@@ -29,7 +29,7 @@ class Toy(Method):
         tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
         info = dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s, concentration=ch.concentration,
                     n_proppant=ch.n_proppant, default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
-                    overlap_tolerance=0.5 * a)
+                    overlap_tolerance=0.5 * a, relaxation_time=None)
         info.update(self.info_extra)
         sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
                          gravity=1e-3, skin=0.3 * a, rng=rng, info=info)

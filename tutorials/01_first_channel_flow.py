@@ -24,7 +24,8 @@
 # * the effective viscosity, eq. (12), mu_eff = f_p w^2 / (12 v_av), against the prescribed one.
 #
 # The same run from the command line is
-# `refsim run --method sph --concentration 0 --particles 2500 --until-steady --out out/first`.
+# `refsim run --method sph --concentration 0 --particles 2500 --seed 1 --init rest --out out/first`
+# (until steady, to the default rtol = 0.03; it also draws `out/first/run.png`).
 #
 # This script is also a notebook (jupytext percent format). Set `REFSIM_TUTORIAL_SIZE=tiny` for
 # a run of a few seconds (what the test suite does); figures go to `REFSIM_TUTORIAL_OUT`
@@ -55,14 +56,18 @@ print("installed methods:", refsim.methods())
 #
 # A scene is a handful of validated fields (`refsim.Scene`; see `docs/user-guide.md`). `tiny`
 # runs a fixed 300 steps on a 20 x 20 lattice; `small` runs 50 x 50 until the mean velocity is
-# known to 1 % (relative standard error). The run starts from the exact Poiseuille profile
-# (`init="poiseuille"`, the paper's start), so at c = 0 it is steady almost at once.
+# known to 3 % (relative standard error, the default `rtol`). The fluid starts at rest
+# (`init="rest"`): the centre-of-mass velocity rises to its plateau over a few viscous times
+# w^2 / (pi^2 nu), as in the start-up curves of the paper's figure 4, and the runner waits that
+# transient out (the method's `min_time`) before it averages. (The paper's own start,
+# `init="poiseuille"`, is the exact profile: at c = 0 that run is steady from its first step and
+# its series is flat noise.)
 
 # %%
 if SIZE == "tiny":
-    scene = dict(method="sph", concentration=0.0, n_particles=400, seed=1, steps=300)
+    scene = dict(method="sph", concentration=0.0, n_particles=400, seed=1, init="rest", steps=300)
 else:
-    scene = dict(method="sph", concentration=0.0, n_particles=2500, seed=1, until_steady=True, rtol=0.01)
+    scene = dict(method="sph", concentration=0.0, n_particles=2500, seed=1, init="rest", until_steady=True)
 
 res = refsim.run(**scene, out=OUT / "first_channel_flow", overwrite=True)
 print(f"{res.steps} steps of dt = {res.dt:.4g}: {res.stopped_because}")
@@ -111,7 +116,8 @@ fig.savefig(OUT / "01_profile.png", dpi=120)
 # ## The centre-of-mass velocity (figure 4)
 #
 # The series is in `res.series` (also `arrays.npz` beside `result.json`). The dashed line is
-# v_av over the steady part.
+# v_av over the steady part, which starts at the dotted line: everything before it is the
+# start-up from rest.
 
 # %%
 t, vc = res.series["time"], res.series["com_velocity"]
@@ -120,7 +126,9 @@ ax.plot(t, vc, lw=0.8, label="centre-of-mass velocity")
 ax.axhline(res.v_av, color="k", ls="--", lw=1, label=f"v_av = {res.v_av:.4g}")
 ax.axvline(res.steady_from_time, color="0.5", ls=":", lw=1, label="steady from")
 ax.set(xlabel="time t", ylabel=r"$v_{x,\mathrm{com}}$", title="centre-of-mass velocity")
-ax.legend(fontsize=8)
+ax.ticklabel_format(axis="y", useOffset=False)   # plain tick labels: no offset text over the title
+ax.set_ylim(bottom=0)
+ax.legend(fontsize=8, loc="lower right")
 fig.tight_layout()
 fig.savefig(OUT / "01_com_velocity.png", dpi=120)
 print("figures written to", OUT.resolve())

@@ -24,13 +24,13 @@
 # * the least-squares k of 1 + 2c + k c^3 (the form of (34)).
 #
 # From the command line the same study is
-# `refsim sweep --method sph --concentrations 0,0.1,0.2 --seeds 2 --particles 1600 --out out/sweep`
-# followed by `refsim fit out/sweep`.
+# `refsim sweep --method sph --concentrations 0,0.05,0.1,0.15,0.2 --seeds 3 --particles 1600 --rtol 0.05 --out out/sweep`
+# followed by `refsim fit out/sweep` and `refsim plot out/sweep` (the `small` size below).
 #
 # **Sizes.** `REFSIM_TUTORIAL_SIZE=tiny` (the test suite) runs c = 0 and 0.15 x 2 seeds, 200 steps
 # per run, so the script finishes in seconds: far too short for the disks to rearrange, so its
 # numbers only show the plumbing. `small` (default) runs five concentrations x 3 seeds until steady
-# with 5 % accuracy (minutes per run). The paper's
+# with 5 % accuracy (up to half a minute per run with disks). The paper's
 # sizes are `refsim reproduce fig6 --full` (N = 4e4, 5 seeds: days). `REFSIM_TUTORIAL_METHOD`
 # picks the method (default `sph`; `pd` works the same way).
 

@@ -117,8 +117,10 @@ print("the DPD force passes the kit")
 # 2. Maxwell velocities at kT plus the Poiseuille profile (9) from an estimated viscosity;
 # 3. the one force model, seeded from the scene's `rng` only (reproducible runs);
 # 4. `refsim.simulation.LeapFrog`, the body force `gravity=g`, no thermostat (DPD is its own);
-# 5. `sim.info`: `channel_width`, `f_p`, `density`, `min_time`, `default_max_time`, `y_bounds`,
-#    `parameters`, ... — everything the shared run loop and `result.json` need.
+# 5. `sim.info`: `channel_width`, `f_p`, `density`, `concentration`, `n_proppant`, `min_time`,
+#    `default_max_time`, `relaxation_time`, `y_bounds`, `parameters`, ... — everything the shared
+#    run loop and `result.json` need (the table in `docs/plugins.md`, section 3). The runner checks
+#    them when `build` returns and names a missing key and what it is for.
 
 # %%
 print("dpd known before registering:", "dpd" in refsim.methods(), "(True only if the package is pip-installed)")
@@ -145,6 +147,11 @@ try:
     refsim.make_scene(method="dpd", concentration=0.1)
 except refsim.SceneError as exc:
     print("\nSceneError from DPDMethod.validate:", exc)
+
+# the method-level checks of the kit: validate refuses what it cannot run, build keeps the info
+# contract, the same seed gives the same numbers, the divergence watch sees the walls
+testing.check_method("dpd", bad=[{"concentration": 0.1}])
+print("the DPD method passes the kit's method checks")
 
 # %% [markdown]
 # ## 5. Running it

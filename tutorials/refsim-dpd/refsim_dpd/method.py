@@ -75,6 +75,7 @@ class DPDMethod(Method):
             channel_width_definition="w = n a0: n fluid lattice rows, wall inner rows at -a0/2 and w + a0/2",
             f_p=ch.rho_f * g, density=ch.rho_s, concentration=0.0, n_proppant=0,
             default_max_time=6.0 * tau, min_time=(0.5 if v_max else 1.0) * tau,
+            relaxation_time=tau,          # slowest mode: the error floor and shortest window of the runner
             sample_every=1, profile_every=5, y_bounds=ch.y_bounds, overlap_tolerance=math.inf,
             sound_speed=math.sqrt(KT / MASS + 2 * math.pi / 24 * A_FLUID * ch.rho_f),  # 2D virial EOS
             parameters=dict(rc=RC, m=MASS, kT=KT, a0=SPACING, rho=ch.rho_f, A=A_FLUID, A_wall=A_WALL,
