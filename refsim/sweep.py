@@ -187,6 +187,15 @@ def check_folder(out, plan, overwrite=False) -> None:
 
 
 # --------------------------------------------------------------------------- one run
+def saved_scene(scene: dict) -> dict:
+    """A scene dict as saved by any refsim version, completed with today's defaults for the fields
+    added since (a new field's default keeps the old behaviour), so that a committed study stays
+    done when :class:`refsim.Scene` grows."""
+    from dataclasses import asdict
+    from .scene import Scene
+    return json.loads(json.dumps({**asdict(Scene()), **scene}))
+
+
 def load_done(folder, scene: dict):
     """The saved :class:`refsim.Result` in ``folder`` if it is whole and of ``scene``, else None."""
     from .result import Result
@@ -194,7 +203,7 @@ def load_done(folder, scene: dict):
         res = Result.load(folder)
     except Exception:  # missing, truncated, unreadable: not done
         return None
-    return res if json.loads(json.dumps(res.scene)) == scene else None
+    return res if saved_scene(res.scene) == saved_scene(scene) else None
 
 
 def run_one(kw: dict, folder: str):

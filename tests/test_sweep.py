@@ -351,3 +351,25 @@ def test_two_sweeps_never_share_a_folder(tmp_path, capsys):
         assert main(argv) == 2
         assert "no other sweep is running" in capsys.readouterr().err
     assert main(argv + ["--quiet"]) == 0            # released (also by kill -9: the OS drops it)
+
+
+def test_a_run_saved_before_new_scene_fields_stays_done(tmp_path, capsys):
+    """A committed study must survive refsim growing: a result.json whose scene lacks fields added
+    since (their defaults keep the old behaviour) still counts as done; a changed field does not."""
+    out = tmp_path / "s"
+    base = ["sweep", "--method", "analytic", "--concentrations", "0,0.1", "--seeds", "1", "--out", str(out)]
+    assert main(base + ["--quiet"]) == 0
+    for res in (out / "runs").rglob("result.json"):
+        d = json.loads(res.read_text())
+        for k in ("carrier", "behavior_index", "consistency", "start_mu_rel"):
+            d["scene"].pop(k)                       # as written by the version before these fields
+        res.write_text(json.dumps(d))
+    capsys.readouterr()
+    assert main(base) == 0
+    assert "2 runs, 2 already done, 0 to run" in capsys.readouterr().err
+    res = next((out / "runs").rglob("result.json"))
+    d = json.loads(res.read_text())
+    d["scene"]["radius_ratio"] = 0.06
+    res.write_text(json.dumps(d))
+    assert main(base) == 0
+    assert "2 runs, 1 already done, 1 to run" in capsys.readouterr().err
