@@ -75,6 +75,7 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         :class:`SceneError` before any work.  Ignored for runs of fixed ``steps`` or ``time``.
     """
     from .plugins import get_method
+    checkpoint_every = _checkpoint_every(checkpoint_every)
     if plan:
         from .plan import plan_fields
         _, fields = plan_fields(scene, **fields)
@@ -88,4 +89,14 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
 def resume(out, *, progress=None, checkpoint_every=None) -> Result:
     """Continue a stopped run from its folder; the result equals an uninterrupted run's."""
     from .runner import resume as _resume
-    return _resume(out, progress=progress, checkpoint_every=checkpoint_every)
+    return _resume(out, progress=progress, checkpoint_every=_checkpoint_every(checkpoint_every))
+
+
+def _checkpoint_every(k):
+    """None, or a whole number of steps >= 1 (0 would silently switch checkpoints off)."""
+    import numbers
+    if k is None:
+        return None
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+        raise SceneError("checkpoint_every", k, "a whole number of steps >= 1 (omit it for a checkpoint every 60 s)")
+    return int(k)

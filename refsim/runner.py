@@ -21,6 +21,21 @@ CHECKPOINT = "checkpoint.npz"
 LEGACY_CHECKPOINT = "checkpoint.pkl"
 
 
+#: the most steps a run may take (as ``Scene.steps``), also when they follow from a time and dt
+MAX_STEPS = 10**9
+
+
+def _step_count(field: str, t: float, dt: float, slack: float = 0.0) -> int:
+    """``ceil(t / dt)``, refused (before the first step) beyond :data:`MAX_STEPS`: ``--dt 1e-300
+    --time 1`` would otherwise start 1e300 steps, and ``--dt 1e-320`` overflow."""
+    from .scene import SceneError
+    n = t / dt - slack
+    if not (math.isfinite(n) and n <= MAX_STEPS):
+        raise SceneError(field, t, f"at most {MAX_STEPS:.0e} steps of dt = {dt:.4g}, i.e. {field} <= "
+                         f"{MAX_STEPS * dt:.4g} (or a larger dt)")
+    return int(math.ceil(n))
+
+
 def _version() -> str:
     from . import __version__
     return __version__
@@ -189,10 +204,10 @@ class Run:
         if scene.steps is not None:
             self.max_steps, self.adaptive = int(scene.steps), False
         elif scene.time is not None:
-            self.max_steps, self.adaptive = int(math.ceil(scene.time / dt - 1e-9)), False
+            self.max_steps, self.adaptive = _step_count("time", scene.time, dt, 1e-9), False
         else:
             max_time = scene.max_time or info["default_max_time"]
-            self.max_steps, self.adaptive = int(math.ceil(max_time / dt)), True
+            self.max_steps, self.adaptive = _step_count("max_time", max_time, dt), True
         self.min_steps = int(math.ceil(info.get("min_time", 0.0) / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
         self.wall_seconds = 0.0
