@@ -81,7 +81,7 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         _, fields = plan_fields(scene, **fields)
     sc = make_scene(scene, **fields)
     if out is not None:
-        from .cli import check_out_folder
+        from .storage import check_out_folder
         check_out_folder(out, sc, overwrite)
     return get_method(sc.method).run(sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
 

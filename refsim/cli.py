@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
 
 from .scene import SceneError
+from .storage import check_out_folder  # noqa: F401  (the folder rule lives in storage)
 
 
 class UsageError(SceneError):
@@ -19,32 +19,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def check_out_folder(out, scene, overwrite: bool = False) -> None:
-    """Refuse to mix runs: ``out`` may be new, empty, or hold a result/checkpoint of the same scene."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise SceneError("out", str(out), "a folder (a file of that name exists)")
-    if overwrite or not out.exists():
-        return
-    from .storage import read_json
-    res = out / "result.json"
-    if res.exists():
-        try:
-            old = read_json(res).get("scene", {})
-        except (OSError, ValueError):
-            old = {}
-        if old != json.loads(json.dumps(scene.to_dict())):
-            raise SceneError("out", str(out), "a folder without another scene's result "
-                             "(use --overwrite to replace it, or choose another --out)")
-    from .runner import CHECKPOINT, LEGACY_CHECKPOINT
-    if (out / CHECKPOINT).exists():
-        raise SceneError("out", str(out), "a folder without a stopped run "
-                         "(continue it with `refsim run --resume DIR`, or --overwrite)")
-    if (out / LEGACY_CHECKPOINT).exists():
-        raise SceneError("out", str(out), f"a folder without the {LEGACY_CHECKPOINT} of an older refsim "
-                         "(which cannot be resumed: delete it, or --overwrite)")
 
 
 def _progress_printer(stream=None, every: float = 10.0, tty=None):

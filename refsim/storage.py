@@ -112,3 +112,59 @@ def atomic_write_npz(path, **arrays) -> None:
 def read_json(path):
     with open(path) as fh:
         return json.load(fh)
+
+
+#: what a refsim run folder may hold besides temporaries of its own writes
+RUN_FILES = ("result.json", "arrays.npz", "checkpoint.npz", "checkpoint.pkl", "run.png", ".lock")
+
+
+def check_out_folder(out, scene, overwrite: bool = False) -> None:
+    """Check ``out`` for a run of ``scene`` before any work, and make sure it can be written.
+
+    ``out`` may be new, empty, or a refsim run folder holding a result of the same scene; refused
+    (a :class:`refsim.SceneError`, exit 2) are: a file or a dangling symlink of that name, a folder
+    holding another scene's result or a stopped run (continue it with ``--resume``) unless
+    ``overwrite``, a non-empty folder that is no refsim run folder (unless ``overwrite``), and a folder
+    that cannot be created or written (probed by writing and removing a file).  Temporaries a killed
+    write left behind are removed."""
+    from .scene import SceneError
+    out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise SceneError("out", str(out), "a folder (a dangling symbolic link of that name exists)")
+    if out.exists() and not out.is_dir():
+        raise SceneError("out", str(out), "a folder (a file of that name exists)")
+    if out.exists() and not overwrite:
+        names = [p.name for p in out.iterdir() if not (p.name.startswith(".") and p.name.endswith(".tmp"))]
+        foreign = sorted(n for n in names if n not in RUN_FILES)
+        if foreign:
+            raise SceneError("out", str(out), f"an empty folder or a refsim run folder (it holds {foreign[0]!r}"
+                             f"{' and more' if len(foreign) > 1 else ''}; choose another --out, or --overwrite)")
+        res = out / "result.json"
+        if res.exists():
+            try:
+                old = read_json(res).get("scene", {})
+            except (OSError, ValueError, AttributeError):
+                old = {}
+            from .sweep import saved_scene
+            if not isinstance(old, dict) or saved_scene(old) != saved_scene(scene.to_dict()):
+                raise SceneError("out", str(out), "a folder without another scene's result "
+                                 "(use --overwrite to replace it, or choose another --out)")
+        from .runner import CHECKPOINT, LEGACY_CHECKPOINT
+        if (out / CHECKPOINT).exists():
+            raise SceneError("out", str(out), "a folder without a stopped run "
+                             "(continue it with `refsim run --resume DIR`, or --overwrite)")
+        if (out / LEGACY_CHECKPOINT).exists():
+            raise SceneError("out", str(out), f"a folder without the {LEGACY_CHECKPOINT} of an older refsim "
+                             "(which cannot be resumed: delete it, or --overwrite)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SceneError("out", str(out), f"a folder refsim can create and write ({exc.strerror or exc})") from None
+    for tmp in list(out.glob(".*.tmp")):
+        try:
+            tmp.unlink()
+        except OSError:
+            pass

@@ -31,3 +31,36 @@ def test_steps_from_time_over_dt_are_capped(tmp_path, capsys, dt):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "time = 1.0" in err and "steps" in err
     assert not (out / "result.json").exists()
+
+
+def _run(out, *extra):
+    return main(["run", "--method", "analytic", "--out", str(out), "--quiet", *extra])
+
+
+def test_an_out_folder_under_a_file_or_a_dangling_link_is_refused_before_any_work(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    assert _run(tmp_path / "file" / "run") == 2
+    (tmp_path / "link").symlink_to(tmp_path / "nowhere")
+    assert _run(tmp_path / "link") == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "create and write" in err[0] and "dangling" in err[1]
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_a_non_empty_folder_that_is_no_run_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert _run(out) == 2
+    assert "thesis.tex" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]
+    assert _run(out, "--overwrite") == 0 and (out / "result.json").exists()
+
+
+def test_temporaries_of_a_killed_write_are_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".result.json.abc123.tmp").write_text("half")
+    assert _run(out) == 0
+    assert not list(out.glob(".*.tmp")) and (out / "result.json").exists()
+    assert _run(out) == 0                      # the same scene again: accepted
