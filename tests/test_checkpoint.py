@@ -443,7 +443,7 @@ def test_a_cache_declared_transient_is_not_saved_and_resume_stays_identical(tmp_
     """``checkpoint_transient`` (here the SPH force's pair-index cache) shrinks the file; the cache
     is rebuilt on first use and the result does not change."""
     from refsim_sph.force import SPHForce
-    assert SPHForce.checkpoint_transient == ("_cache",)       # declared by the force itself
+    assert SPHForce.checkpoint_transient == ("_cache", "_kernel")       # declared by the force itself
     whole = refsim.run(**SPH)
     with monkeypatch.context() as mp:
         mp.setattr(SPHForce, "checkpoint_transient", ())

@@ -123,7 +123,7 @@ class SPHForce(ForceModel):
 
     name = "sph"
     #: pure caches a checkpoint need not hold (rebuilt from the pair list at the next evaluation)
-    checkpoint_transient = ("_cache",)
+    checkpoint_transient = ("_cache", "_kernel")
 
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
@@ -161,6 +161,7 @@ class SPHForce(ForceModel):
         self.rho = None       #: densities of the last evaluation (fluid and wall entries meaningful)
         self.p = None         #: pressures of the last evaluation
         self._cache = None
+        self._kernel = None   #: (pairs, count, psi, psi'/r, G) of the last evaluation, for local_rates
 
     @classmethod
     def example(cls):
@@ -171,7 +172,7 @@ class SPHForce(ForceModel):
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        d.update(_cache=None, rho=None, p=None, lam=None, mu=None)   # recomputed at the next evaluation
+        d.update(_cache=None, _kernel=None, rho=None, p=None, lam=None, mu=None)   # recomputed at the next evaluation
         return d
 
     # ------------------------------------------------------------------ helpers
@@ -395,6 +396,7 @@ class SPHForce(ForceModel):
             lucy_with_gradient(np.sqrt(r2[s]), h, out=(w[s], dwr[s]))
             g = np.add(r2[s], self.eps_a2, out=G[s])
             np.divide(dwr[s], g, out=g)
+        self._kernel = (pairs, m_pairs, w, dwr, G)      # for local_rates at these positions
         rho, _ = self.densities(state, pairs, sel, w)
         p = self.pressure(rho)
         dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
@@ -477,14 +479,19 @@ class SPHForce(ForceModel):
         disks reaches 1.7-1.8 (measured at N = 4e4, c = 0.3) and, with the contact stiffness of
         (14) beside it, crosses the leap-frog bound ``2 gamma dt + omega^2 dt^2 = 4``.  The
         pressure and core (20) stiffnesses are left out: ``omega^2 dt^2`` of either is below 0.2
-        at the sound limit.  Uses the densities and shear factors of the last evaluation."""
+        at the sound limit.  Uses the densities, shear factors and kernel values of the last
+        evaluation: evaluate the forces at the current positions first (as ``Simulation.stability`` does)."""
         if self.rho is None or len(self.rho) != state.n:
             return None, None
         c = self._pair_cache(state, pairs, sel)
         n = state.n
         r2 = pairs.r2[sel]
-        w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
-        G = -dwr / (r2 + self.eps_a2)
+        k = self._kernel
+        if k is not None and k[0] is pairs and k[1] == len(r2):
+            w, G = k[2], -k[4]                  # the kernel of the last evaluation (same positions)
+        else:
+            w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
+            G = -dwr / (r2 + self.eps_a2)
         W = np.bincount(c["fw_wall"], w[c["fw"]], n)
         fs = c["force"]
         fi, fj = c["fi"], c["fj"]
