@@ -142,3 +142,14 @@ def test_fit_13_recovers_n_and_M_of_the_carrier(tmp_cache):
     fit = fit_power_law(f_p, v_av, w)
     assert fit.n == pytest.approx(n, abs=0.02)
     assert fit.M == pytest.approx(M, rel=0.02)
+
+
+@pytest.mark.slow
+def test_sph_power_law_n05_at_2500_is_9_to_1_percent(tmp_cache):
+    """The hardest case, n = 0.5, at N = 2500 (50 rows, one layer each), rtol 0.01: the steady profile
+    is (9) to 1 % RMS of v_m and v_av is (10) to 1 % (measured 0.56 % and -0.68 %; 82 000 steps,
+    about 5 CPU minutes)."""
+    r = refsim.run(method="sph", n_particles=2500, carrier="power-law", behavior_index=0.5, n_layers=50, rtol=0.01)
+    p = r.parameters
+    assert _profile_error(r) < 0.01
+    assert r.v_av == pytest.approx(theory.v_average(r.f_p, r.channel_width, p["consistency"], 0.5), rel=0.01)
