@@ -1,6 +1,8 @@
 """The run loop shared by every particle method: pairs -> forces -> integrate -> thermostat -> observe."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .box import Box
@@ -202,12 +204,11 @@ class Simulation:
         flat = int(np.argmax(S))
         i, d = divmod(flat, 2)
         g_dt, w2_dt2 = float(gamma[i, d] * dt), float(omega2[i, d] * dt * dt)
-        k = 1
-        while 2.0 * g_dt / k + w2_dt2 / (k * k) > STABILITY_TARGET and k < 1 << 20:
-            k += 1
-        # the worst particle need not stay the worst at dt / k: check all at k
-        while float(np.max(2.0 * gamma * dt / k + omega2 * (dt / k) ** 2)) > STABILITY_TARGET:
-            k += 1
+        # S(dt / k) = 2 g / k + w / k^2 <= T  <=>  k >= (g + sqrt(g^2 + T w)) / T, for every particle
+        T = STABILITY_TARGET
+        g, w = gamma * dt, omega2 * (dt * dt)
+        need = float(np.max((g + np.sqrt(g * g + T * w)) / T))
+        k = max(1, int(math.ceil(need * (1.0 - 1e-12)))) if math.isfinite(need) else MAX_SUBSTEPS + 1
         return {"S": float(S[i, d]), "particle": i, "direction": "xy"[d], "gamma_dt": g_dt,
                 "omega_dt": float(np.sqrt(w2_dt2)), "substeps": k}
 
