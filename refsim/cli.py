@@ -306,8 +306,10 @@ def _main(argv=None) -> int:
     except SceneError as exc:
         print(f"refsim: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("refsim: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        from .runner import RunInterrupted
+        print(f"refsim: interrupted: {exc}" if isinstance(exc, RunInterrupted) else "refsim: interrupted",
+              file=sys.stderr)
         return 130
     except BrokenPipeError:
         raise

@@ -276,13 +276,17 @@ class Run:
         allowed = max(2.0 * np.hypot(a.stderr, b.stderr), 0.5 * self.scene.rtol * abs(a.mean + b.mean) / 2)
         return abs(a.mean - b.mean) <= allowed
 
-    def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None):
-        """Run until the stopping rule says so; calls ``progress(run)`` now and then."""
+    def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None,
+                interrupted=None):
+        """Run until the stopping rule says so (or ``interrupted()`` returns a signal number, checked
+        between chunks of at most 200 steps); calls ``progress(run)`` now and then."""
         sim = self.sim
         last_ckpt_step, last_ckpt_wall = sim.step_count, _time.monotonic()
         last_report = 0.0
         chunk = max(1, min(self.check_every, 200))
         while not self.done:
+            if interrupted is not None and interrupted() is not None:
+                break
             n = min(chunk, self.max_steps - sim.step_count)
             if n <= 0:
                 self.stopped_because = self.stopped_because or "reached the requested length"
@@ -516,11 +520,53 @@ def run_simulation(method, scene, *, progress=None, out=None, checkpoint_every=N
                   checkpoint_seconds=checkpoint_seconds)
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a run at a step boundary; ``folder`` holds its checkpoint (or None
+    when the run had no output folder)."""
+
+    def __init__(self, signum: int, step: int, folder=None):
+        import signal as _signal
+        self.signum, self.step, self.folder = int(signum), int(step), folder
+        name = _signal.Signals(self.signum).name
+        where = (f"checkpoint written: continue with `refsim run --resume {folder}`" if folder is not None
+                 else "no output folder, nothing kept")
+        super().__init__(f"{name} at step {step}: {where}")
+
+
+class _Signals:
+    """SIGINT and SIGTERM set a flag that the run loop reads between chunks of steps (never in the
+    middle of a step or a write); the previous handlers come back afterwards.  Only in the main
+    thread (where Python delivers signals)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+        self.caught, self.old = None, {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.old[s] = signal.signal(s, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.caught = signum
+
+    def __exit__(self, *exc):
+        import signal
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        return False
+
+
 def finish(run: Run, *, progress=None, out=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:
     if out is not None and checkpoint_every is None and checkpoint_seconds is None:
         checkpoint_seconds = 60.0
-    run.advance(progress=progress, checkpoint_dir=out, checkpoint_every=checkpoint_every,
-                checkpoint_seconds=checkpoint_seconds)
+    with _Signals() as sig:
+        run.advance(progress=progress, checkpoint_dir=out, checkpoint_every=checkpoint_every,
+                    checkpoint_seconds=checkpoint_seconds, interrupted=lambda: sig.caught)
+        if sig.caught is not None and not run.done:
+            if out is not None:
+                run.save_checkpoint(out)
+            raise RunInterrupted(sig.caught, run.sim.step_count, out)
     res = run.result()
     if out is not None:
         res.save(out)

@@ -64,3 +64,28 @@ def test_temporaries_of_a_killed_write_are_removed_by_the_next_run(tmp_path):
     assert _run(out) == 0
     assert not list(out.glob(".*.tmp")) and (out / "result.json").exists()
     assert _run(out) == 0                      # the same scene again: accepted
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_stops_a_run_with_a_checkpoint_and_says_how_to_resume(tmp_path, sig):
+    """SIGINT/SIGTERM to `refsim run`: a checkpoint at the next chunk boundary (no waiting for the
+    60 s one), one line saying how to resume, exit 130; the checkpoint is whole and readable."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from refsim import checkpoint
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "refsim.cli", "run", "--method", "pd", "--particles", "400",
+                          "--seed", "4", "--steps", "1000000", "--quiet", "--out", str(out)],
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.1)
+    time.sleep(2.0)                      # into the stepping
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert err.count("\n") == 1 and f"{sig} at step" in err and f"refsim run --resume {out}" in err
+    assert not (out / "result.json").exists()
+    assert 0 < checkpoint.read(out / "checkpoint.npz").info["step"] < 1000000
