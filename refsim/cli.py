@@ -118,19 +118,27 @@ def _add_run(sub):
     p.add_argument("--no-plot", action="store_true", dest="no_plot", help="do not draw DIR/run.png")
 
 
+#: the scene fields `refsim run` takes as flags
+RUN_SCENE_FLAGS = ("method", "concentration", "n_particles", "seed", "steps", "time", "until_steady", "rtol",
+                   "max_time", "init", "profile_every", "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
+                   "behavior_index", "consistency")
+
+
 def cmd_run(a) -> int:
     import refsim
     progress = None if a.quiet else _progress_printer()
     if a.resume:
+        extra = [f"--{k.replace('_', '-')}" for k in RUN_SCENE_FLAGS if getattr(a, k, None) is not None]
+        extra += ["a scene file"] * bool(a.scene) + ["--out"] * bool(a.out) + ["--overwrite"] * bool(a.overwrite)
+        if extra:   # the checkpoint holds the scene: these would be silently ignored
+            raise UsageError("--resume", a.resume, f"alone with --checkpoint-every/--quiet/--no-plot (the stopped "
+                             f"run keeps its own scene and folder; not {', '.join(extra)})")
         res = refsim.resume(a.resume, progress=progress, checkpoint_every=a.checkpoint_every)
         out = a.resume
     else:
         if not a.out:
             raise UsageError("--out", None, "an output folder (refsim run ... --out DIR)")
-        fields = {k: getattr(a, k) for k in ("method", "concentration", "n_particles", "seed", "steps", "time",
-                                             "until_steady", "rtol", "max_time", "init", "profile_every",
-                                             "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
-                                             "behavior_index", "consistency")}
+        fields = {k: getattr(a, k) for k in RUN_SCENE_FLAGS}
         if a.rtol is not None and a.steps is None and a.time is None:
             from .plan import describe, plan_fields
             plan, fields = plan_fields(a.scene, **fields)

@@ -86,6 +86,10 @@ def parse_list(text: str, conv=float, name="list", example="0,0.1,0.2"):
         raise SceneError(name, text, f"a comma-separated list, e.g. {example}") from None
 
 
+#: seeds of one sweep at most (1e12 allocated until MemoryError, 3e7 validated for minutes)
+MAX_SEEDS = 10_000
+
+
 def run_key(method, c, n, g, seed) -> str:
     """Folder name of one run: ``<method>_c<c>_N<N>_g<g>_s<seed>`` (``gdef``: the method's default)."""
     return f"{method}_c{c:g}_N{n}_g{'def' if g is None else format(g, 'g')}_s{seed}"
@@ -102,8 +106,8 @@ def make_plan(methods, concentrations, seeds, *, particles=(2500,), body_forces=
     methods = _as_list("method", methods, str, "method names, e.g. pd,sph")
     conc = _as_list("concentrations", concentrations, float, "numbers, e.g. 0,0.1,0.2")
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
-        if seeds < 1:
-            raise SceneError("seeds", seeds, "a number of seeds K >= 1")
+        if not 1 <= seeds <= MAX_SEEDS:
+            raise SceneError("seeds", seeds, f"a number of seeds K, 1 <= K <= {MAX_SEEDS}")
         if not (isinstance(seed_start, int) and seed_start >= 0):
             raise SceneError("seed_start", seed_start, "an integer >= 0")
         seeds = list(range(seed_start, seed_start + int(seeds)))
@@ -592,6 +596,9 @@ def _count(text, name):
         v = None
     if v is None or v < (1 if name != "--seed-start" else 0):
         raise SceneError(name, text, "a positive integer" if name != "--seed-start" else "an integer >= 0")
+    if name == "--workers" and v > (os.cpu_count() or 1):
+        raise SceneError(name, text, f"at most the {os.cpu_count() or 1} CPUs of this machine (a process each; "
+                         "use --scheduler for a cluster)")
     return v
 
 

@@ -89,3 +89,19 @@ def test_a_signal_stops_a_run_with_a_checkpoint_and_says_how_to_resume(tmp_path,
     assert err.count("\n") == 1 and f"{sig} at step" in err and f"refsim run --resume {out}" in err
     assert not (out / "result.json").exists()
     assert 0 < checkpoint.read(out / "checkpoint.npz").info["step"] < 1000000
+
+
+def test_resume_refuses_flags_it_would_ignore(tmp_path, capsys):
+    assert main(["run", "--resume", str(tmp_path), "--steps", "5", "--method", "sph", "--out", "x"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--steps" in err and "--method" in err and "--out" in err
+
+
+@pytest.mark.parametrize("argv, word", [(["--seeds", "1e12"], "seeds"), (["--seeds", "30000000"], "seeds"),
+                                        (["--seeds", "2", "--workers", "1000000"], "--workers")])
+def test_sweep_sizes_are_bounded_before_any_work(tmp_path, capsys, argv, word):
+    import time
+    t0 = time.monotonic()
+    out = tmp_path / "s"
+    assert main(["sweep", "--method", "analytic", "--concentrations", "0", *argv, "--out", str(out)]) == 2
+    assert time.monotonic() - t0 < 5 and word in capsys.readouterr().err and not out.exists()
