@@ -213,11 +213,31 @@ def scene_from_mapping(data: dict, **overrides) -> Scene:
     return Scene(**data)
 
 
+#: a scene file is a few hundred bytes; anything past this is not one (e.g. /dev/zero)
+MAX_SCENE_BYTES = 1 << 20
+
+
 def load_scene(path) -> Scene:
-    """Read a scene from a TOML file (top-level keys or a ``[scene]`` table)."""
+    """Read a scene from a TOML file (top-level keys or a ``[scene]`` table).
+
+    ``path`` must be a str or path-like naming a regular file of at most :data:`MAX_SCENE_BYTES`
+    (an integer would be opened as a file descriptor: ``load_scene(1)`` would read, then close,
+    stdout)."""
+    import os
+    from pathlib import Path
+    if not isinstance(path, (str, os.PathLike)):
+        raise SceneError("scene file", path, "a path (str or os.PathLike) to a TOML file")
+    p = Path(path)
+    if p.exists() and not p.is_file():
+        raise SceneError("scene file", str(path), "a regular TOML file (this is a folder or a device)")
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_SCENE_BYTES + 1)
+        if len(raw) > MAX_SCENE_BYTES:
+            raise SceneError("scene file", str(path), f"a TOML file of at most {MAX_SCENE_BYTES} bytes")
+        data = tomllib.loads(raw.decode("utf-8"))
+    except PermissionError:
+        raise SceneError("scene file", str(path), "a readable TOML file (permission denied)") from None
     except FileNotFoundError:
         raise SceneError("scene file", str(path), "an existing TOML file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -105,3 +105,19 @@ def test_sweep_sizes_are_bounded_before_any_work(tmp_path, capsys, argv, word):
     out = tmp_path / "s"
     assert main(["sweep", "--method", "analytic", "--concentrations", "0", *argv, "--out", str(out)]) == 2
     assert time.monotonic() - t0 < 5 and word in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("what", ["folder", "device", "fd", "huge"])
+def test_a_scene_path_that_is_no_toml_file_is_one_clear_error(tmp_path, capsys, what):
+    if what == "fd":
+        with pytest.raises(refsim.SceneError, match="a path"):
+            refsim.make_scene(1)             # would read and close stdout
+        return
+    path = {"folder": str(tmp_path), "device": "/dev/zero"}.get(what)
+    if what == "huge":
+        path = str(tmp_path / "big.toml")
+        with open(path, "w") as fh:
+            fh.write("# " + "x" * (2 << 20) + "\n")
+    assert main(["run", path, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "scene file" in err
