@@ -86,6 +86,8 @@ def parse_list(text: str, conv=float, name="list", example="0,0.1,0.2"):
         raise SceneError(name, text, f"a comma-separated list, e.g. {example}") from None
 
 
+#: seconds a local worker gets after Ctrl-C to write its run's checkpoint (a chunk of <= 200 steps)
+INTERRUPT_GRACE = 8.0
 #: seeds of one sweep at most (1e12 allocated until MemoryError, 3e7 validated for minutes)
 MAX_SEEDS = 10_000
 
@@ -276,6 +278,29 @@ class _Executor:
             from . import runner  # noqa: F401  (imports SciPy once here; forked workers inherit it)
             self.ex = ProcessPoolExecutor(max_workers=n, initializer=_die_with_parent)
 
+    def interrupt(self):
+        """Ctrl-C or SIGTERM: dispatch nothing more, ask the local workers' running runs to stop (each
+        writes a checkpoint at its next chunk boundary, :class:`refsim.runner.RunInterrupted`), and
+        wait for them; a Dask cluster's tasks are cancelled."""
+        if self.own and self.client is None:
+            import signal
+            procs = list(getattr(self.ex, "_processes", {}) .values())
+            self.ex.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                try:
+                    os.kill(p.pid, signal.SIGINT)
+                except (OSError, AttributeError):
+                    pass
+            deadline = time.monotonic() + INTERRUPT_GRACE
+            for p in procs:
+                p.join(timeout=max(0.1, deadline - time.monotonic()))
+            for p in procs:          # an idle worker the pool left waiting: its runs are safe on disk
+                if p.is_alive():
+                    p.kill()
+                    p.join(timeout=5)
+        else:
+            self.close(cancel=True)
+
     def close(self, cancel=False):
         if self.own and self.client is None:
             self.ex.shutdown(wait=not cancel, cancel_futures=cancel)
@@ -349,6 +374,16 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
             say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
             failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []
             rows = summarize(out)
+    except KeyboardInterrupt:
+        if ex is not None:
+            ex.interrupt()
+        try:
+            summarize(out)           # what is done, so far
+            say(f"interrupted: the summary of the finished runs is in {out / SUMMARY_FILE}; the same command "
+                "continues the sweep (stopped runs resume from their checkpoints)")
+        except Exception:  # noqa: BLE001 - the interrupt is what the user must see
+            pass
+        raise
     except BaseException:
         if ex is not None:
             ex.close(cancel=True)
@@ -612,11 +647,18 @@ def cmd_sweep(a) -> int:
               workers=_count(a.workers, "--workers") if a.workers else None, scheduler=a.scheduler,
               out=a.out, overwrite=a.overwrite, progress=not a.quiet,
               **{k: getattr(a, k, None) for k in RUN_FIELDS})
+    import signal
+
+    def _term(signum, frame):           # SIGTERM like Ctrl-C: stop, checkpoint, summarise
+        raise KeyboardInterrupt
+    old = signal.signal(signal.SIGTERM, _term)
     try:
         rows = sweep(**kw)
     except SweepError as exc:
         print(f"refsim: error: {exc}", file=sys.stderr)
         return 3
+    finally:
+        signal.signal(signal.SIGTERM, old)
     print_summary(rows)
     print(f"wrote {Path(a.out) / SUMMARY_FILE}")
     return 0
