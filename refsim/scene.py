@@ -7,8 +7,11 @@ field, the value and what is allowed.
 from __future__ import annotations
 
 import math
+import numbers
 import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
+
+from numpy import bool_ as np_bool
 
 
 class SceneError(ValueError):
@@ -125,8 +128,8 @@ def _num(name, v, lo=None, hi=None, *, integer=False, lo_open=False, optional=Fa
         if optional:
             return None
         raise SceneError(name, v, "a value is required")
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)
-                                                                  and not float(v).is_integer()):
+    if isinstance(v, (bool, np_bool)) or not isinstance(v, numbers.Real) or \
+            (integer and not isinstance(v, numbers.Integral) and not float(v).is_integer()):
         raise SceneError(name, v, allowed or ("an integer" if integer else "a number"))
     if not math.isfinite(float(v)):
         raise SceneError(name, v, allowed or "a finite number")

@@ -149,3 +149,12 @@ def test_ctrl_c_to_a_sweep_stops_dispatching_checkpoints_and_summarises(tmp_path
     assert (out / "summary.csv").exists() and "interrupted" in err
     assert len(list(out.glob("runs/*/checkpoint.npz"))) >= 2
     assert not list(out.glob("runs/*/result.json"))
+
+
+def test_numpy_integers_are_integers_and_booleans_are_not_numbers():
+    """seed=np.int64(3) was refused while np.float64(3.0) was accepted."""
+    assert refsim.make_scene(method="analytic", seed=np.int64(3)).seed == 3
+    assert type(refsim.make_scene(method="analytic", n_particles=np.int32(900)).n_particles) is int
+    for bad in (np.float64(2.5), np.bool_(True), True, "3"):
+        with pytest.raises(refsim.SceneError, match="seed"):
+            refsim.make_scene(method="analytic", seed=bad)
