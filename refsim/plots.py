@@ -103,7 +103,11 @@ def resolution(panels, path, caption=None) -> None:
         ax.axhline(float(_einstein(c, dim=2)), color="k", ls=":", lw=1,
                    label=f"Einstein 2D (1): {float(_einstein(c, dim=2)):.3f}")
         xmax = 0.55
+        lo, hi = [float(_fit34(c)), float(_einstein(c, dim=2))], [float(_fit34(c))]
         for k, (label, ra, mu, std, color, fit) in enumerate(series):
+            e = nan_to_zero(std)
+            lo += list(np.asarray(mu) - e) + ([fit.mu_inf] if fit is not None else [])
+            hi += list(np.asarray(mu) + e) + ([fit.mu_inf] if fit is not None else [])
             x = 1.0 / np.asarray(ra, float)
             xmax = max(xmax, float(np.max(x)) * 1.08 if len(x) else xmax)
             ax.errorbar(x, mu, yerr=nan_to_zero(std), fmt="os"[k % 2], ms=5, capsize=3, color=color, mfc="none",
@@ -115,8 +119,11 @@ def resolution(panels, path, caption=None) -> None:
                             fmt="*", ms=9, capsize=4, color=color,
                             label=f"{label.split(',')[0]} at a/R -> 0: {fit.mu_inf:.3f} "
                                   f"[{fit.ci[0]:.3f}, {fit.ci[1]:.3f}]")
+        span = max(hi) - min(lo)
+        # the axis shows the data and the extrapolated values; a wider interval runs off it (legend)
         ax.set(title=f"c = {c:g}", xlabel="a / R (lattice spacing / disk radius)",
-               ylabel=r"$\mu_s(c)/\mu_s(0)$", xlim=(-0.02, xmax))
+               ylabel=r"$\mu_s(c)/\mu_s(0)$", xlim=(-0.02, xmax),
+               ylim=(min(lo) - 0.15 * span, max(hi) + 0.35 * span))
         top = ax.secondary_xaxis("top", functions=(lambda v: 1.0 / np.maximum(v, 1e-9),
                                                     lambda v: 1.0 / np.maximum(v, 1e-9)))
         top.set_xticks([2, 3, 4, 5, 7, 10, 20])
