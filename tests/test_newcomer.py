@@ -21,12 +21,11 @@ import numpy as np
 import pytest
 
 import refsim
+import toys
 from refsim import cli, plugins, runner, testing
-from refsim.channel import build_channel, set_flow_profile
 from refsim.forces import SplineForce
-from refsim.interfaces import Method
-from refsim.simulation import DivergenceError, LeapFrog, Simulation
-from refsim.state import FLUID, PROPPANT
+from refsim.simulation import DivergenceError
+from refsim.state import FLUID
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -34,42 +33,18 @@ METHODS = sorted(plugins.methods())
 
 
 # --------------------------------------------------------------------------- a small method of core pieces
-class Toy(Method):
-    """A spline-force channel from core pieces only (as in test_runner), with every key of the contract."""
+class Toy(toys.Toy):
+    """The toy channel of tests/toys.py with every key of the contract and a validate of its own."""
     name = "toy-newcomer"
-    drop: tuple = ()
-    change: dict = {}
+    info_extra = {"default_max_time": 40.0, "relaxation_time": 3.0}
 
     def validate(self, scene):
         if scene.dt is not None and scene.dt > 1.0:
             raise refsim.SceneError("dt", scene.dt, "at most 1")
 
-    def build(self, scene, rng):
-        n = scene.n_particles
-        a = 0.3 * np.sqrt(4e4 / n)
-        m, f = 0.09 * 4e4 / n, 0.3 * np.sqrt(4e4 / n)
-        ch = build_channel(n_particles=n, concentration=scene.concentration, spacing=0.98 * a, member_spacing=a,
-                           mass=m, rng=rng, proppant=scene.proppant)
-        set_flow_profile(ch, 0.05)
-        ch.state.v[ch.state.kind == FLUID] += rng.normal(scale=0.05, size=(ch.n_fluid, 2))
-        forces = [SplineForce(a, f, 2.1 * a)]
-        if ch.bodies is not None:
-            forces.append(SplineForce(a, f, a, kinds=((PROPPANT, PROPPANT),)))
-        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
-        info = dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s, concentration=ch.concentration,
-                    n_proppant=ch.n_proppant, default_max_time=40.0, min_time=5.0, y_bounds=ch.y_bounds,
-                    overlap_tolerance=0.5 * a, relaxation_time=3.0)
-        for k in self.drop:
-            info.pop(k)
-        info.update(self.change)
-        sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
-                         gravity=1e-3, skin=0.3 * a, rng=rng, info=info)
-        sim.speed_limit = self.change.get("speed_limit", 10.0)
-        return sim
-
 
 def toy(drop=(), **change):
-    return type("ToyVariant", (Toy,), {"drop": tuple(drop), "change": change})()
+    return type("ToyVariant", (Toy,), {"drop": tuple(drop), "info_extra": {**Toy.info_extra, **change}})()
 
 
 def toy_scene(**kw):

@@ -11,9 +11,11 @@ from refsim.state import FLUID, PROPPANT
 
 class Toy(Method):
     """N = 400, c = 0.1, seed 3 flows at v_av ~ 0.05; subclasses change the method->runner info
-    through :attr:`info_extra` (e.g. a shorter ``min_time``, or no slow-mode floor)."""
+    through :attr:`info_extra` (e.g. a shorter ``min_time``, or no slow-mode floor; a
+    ``speed_limit`` there also sets the simulation's) and leave out the keys in :attr:`drop`."""
     name = "toy"
     info_extra: dict = {}
+    drop: tuple = ()
 
     def build(self, scene, rng):
         n = scene.n_particles
@@ -31,7 +33,9 @@ class Toy(Method):
                     n_proppant=ch.n_proppant, default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
                     overlap_tolerance=0.5 * a, relaxation_time=None)
         info.update(self.info_extra)
+        for k in self.drop:
+            info.pop(k)
         sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
                          gravity=1e-3, skin=0.3 * a, rng=rng, info=info)
-        sim.speed_limit = 10.0
+        sim.speed_limit = self.info_extra.get("speed_limit", 10.0)
         return sim
