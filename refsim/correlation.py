@@ -339,18 +339,14 @@ def read(path) -> dict:
     for i, e in enumerate(doc["relative_viscosity"]):
         where = f"{path}: relative_viscosity[{i}]"
         _check_common(e, where)
-        model = e.get("model")
-        _need(isinstance(model, dict) and model.get("name") == CUBIC_MODEL, where,
-              f"unknown model {model.get('name') if isinstance(model, dict) else model!r} (known: {CUBIC_MODEL})")
+        model = _model(e, CUBIC_MODEL, where)
         _num(model.get("parameters"), "k", where)
         _num(model.get("standard_errors"), "k", where, optional=True)
         _need(_finite(e.get("body_force")) or e.get("body_force") is None, where, "body_force must be a number or null")
     for i, e in enumerate(doc["power_law"]):
         where = f"{path}: power_law[{i}]"
         _check_common(e, where)
-        model = e.get("model")
-        _need(isinstance(model, dict) and model.get("name") == POWER_LAW_MODEL, where,
-              f"unknown model {model.get('name') if isinstance(model, dict) else model!r} (known: {POWER_LAW_MODEL})")
+        model = _model(e, POWER_LAW_MODEL, where)
         nodes = e.get("nodes")
         _need(isinstance(nodes, list) and nodes, where, "nodes must be a non-empty list")
         cs = []
@@ -364,6 +360,14 @@ def read(path) -> dict:
         _need(cs[0] == e["validity"]["c_min"] and cs[-1] == e["validity"]["c_max"], where,
               "validity must span the nodes")
     return doc
+
+
+def _model(entry, name, where):
+    """The ``model`` table of ``entry``, which must be the model ``name``."""
+    model = entry.get("model")
+    _need(isinstance(model, dict) and model.get("name") == name, where,
+          f"unknown model {model.get('name') if isinstance(model, dict) else model!r} (known: {name})")
+    return model
 
 
 def _check_common(e, where):

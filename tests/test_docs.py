@@ -200,17 +200,8 @@ def test_the_runner_contract_table_matches_the_code():
 
 
 # ------------------------------------------------------------------ packaged: pip and the shell block
-def _can_build_offline() -> bool:
-    """setuptools can build the wheel without fetching anything (>= 70.1, or the wheel package)."""
-    if importlib.util.find_spec("setuptools") is None:
-        return False
-    import setuptools
-    major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
-    return (major, minor) >= (70, 1) or importlib.util.find_spec("wheel") is not None
-
-
-NETWORK_HINTS = ("Could not find a version", "No matching distribution", "Failed to establish",
-                 "Temporary failure in name resolution", "Network is unreachable", "ProxyError", "onnection")
+# the offline-build probe and the network-failure hints of the example plugin's install test
+from test_example_plugin import NETWORK_HINTS, _can_build_offline  # noqa: E402
 
 
 def _env(site):
