@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -458,3 +459,40 @@ def fit_resolution(r_over_a, mu, mu_err, confidence=0.95):
     mu_inf = float(coef[0])
     return ResolutionFit(mu_inf, se, (mu_inf - q * se, mu_inf + q * se), float(coef[1]),
                          float(np.sqrt(cov[1, 1])), chi2_dof, n, float(confidence))
+
+
+def fit_cubic(rows, k_paper=28.5) -> dict:
+    """Least-squares k of mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (the form of eq. (34)) from summary rows
+    of one (method, N, body force), at the placed concentrations.
+
+    Generalised least squares with the full covariance of the mu_rel means: the points share the
+    c = 0 reference, Cov_ij = r_i r_j s_0^2 + delta_ij r_i^2 s_i^2 with s the relative standard
+    errors of the means.  Without seed scatter (one seed, or an exact method) the fit is unweighted
+    and k_err comes from the residuals.  Returns k, k_err, chi2_dof, dof, points, weighted.
+    """
+    ref = [r for r in rows if r["concentration"] == 0.0]
+    pts = [r for r in rows if r["concentration"] > 0 and np.isfinite(r["mu_rel"])]
+    c = np.array([r["c_placed"] for r in pts])
+    y = np.array([r["mu_rel"] for r in pts]) - 1 - 2 * c
+    x = c ** 3
+    out = {"points": len(pts), "dof": len(pts) - 1, "k_paper": k_paper}
+    if not pts:
+        return {**out, "k": float("nan"), "k_err": float("nan"), "chi2_dof": float("nan"), "weighted": False}
+    sem = lambda r: r["mu_eff_std"] / math.sqrt(r["runs"]) / r["mu_eff"]  # noqa: E731
+    s0 = sem(ref[0]) if ref and ref[0]["runs"] else float("nan")
+    s = np.array([sem(r) for r in pts])
+    r = np.array([p["mu_rel"] for p in pts])
+    if np.isfinite(s0) and np.all(np.isfinite(s)) and np.all(s > 0):
+        cov = s0 ** 2 * np.outer(r, r) + np.diag((r * s) ** 2)
+        W = np.linalg.inv(cov)
+        a = float(x @ W @ x)
+        k = float(x @ W @ y) / a
+        res = y - k * x
+        chi2 = float(res @ W @ res)
+        return {**out, "k": k, "k_err": 1 / math.sqrt(a), "weighted": True,
+                "chi2_dof": chi2 / out["dof"] if out["dof"] > 0 else float("nan")}
+    a = float(x @ x)
+    k = float(x @ y) / a
+    res = y - k * x
+    var = float(res @ res) / out["dof"] if out["dof"] > 0 else float("nan")
+    return {**out, "k": k, "k_err": math.sqrt(var / a), "chi2_dof": float("nan"), "weighted": False}

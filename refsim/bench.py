@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
-import json
 import math
 import multiprocessing as mp
 import resource
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from . import api, registry, theory
 
 SIZES = (2500, 10000, 40000)
 LARGE = (160000,)
@@ -29,9 +29,8 @@ def _peak_rss_mb() -> float:
 def throughput_case(method: str, n_particles: int, concentration: float, seconds: float = 5.0,
                     seed: int = 0, finder: str | None = None) -> dict:
     """Build a scene and time whole steps for about ``seconds`` of wall time (after a warm-up)."""
-    import refsim
-    from refsim.plugins import get_method
-    sc = refsim.make_scene(method=method, n_particles=n_particles, concentration=concentration, seed=seed,
+    from refsim.registry import get_method
+    sc = api.make_scene(method=method, n_particles=n_particles, concentration=concentration, seed=seed,
                            steps=1)
     t_build = time.perf_counter()
     sim = get_method(sc.method).build(sc, np.random.default_rng(seed))
@@ -64,10 +63,22 @@ def _isolated(fn, *args, **kw):
 
 
 def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), seconds=5.0, progress=None):
+    """:func:`throughput_case` for every method x N x c, each in a fresh process.  A (method, N, c) the
+    method refuses (its ``validate``) is left out; a method that can run none of the concentrations
+    (a fluid-only plugin at c > 0) is measured at c = 0 instead."""
+    from .scene import SceneError
     rows = []
     for m in methods:
         for n in sizes:
-            for c in concentrations:
+            cases = []
+            for c in dict.fromkeys(list(concentrations) + [0.0]):
+                try:
+                    api.make_scene(method=m, n_particles=n, concentration=c, steps=1)
+                except SceneError:
+                    continue
+                cases.append(c)
+            cases = [c for c in cases if c in concentrations] or cases[:1]
+            for c in cases:
                 row = _isolated(throughput_case, m, n, c, seconds)
                 rows.append(row)
                 if progress:
@@ -93,20 +104,19 @@ def stderr_curve(method: str, concentration: float, n_particles: int, seed: int 
     standard error (blocking, bounded below by the slow-mode floor, as the stopping rule uses it)
     against the CPU seconds spent so far (build included).
     """
-    import refsim
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     from refsim.runner import start_run
     c0 = time.process_time()
-    sc = refsim.make_scene(method=method, concentration=concentration, n_particles=n_particles, seed=seed,
+    sc = api.make_scene(method=method, concentration=concentration, n_particles=n_particles, seed=seed,
                            until_steady=True)
     run = start_run(get_method(sc.method), sc)
     sim, info = run.sim, run.sim.info
-    tau = float(info["relaxation_time"])
-    t_first = max(float(info.get("min_time", 0.0)), 0.25 * tau)
+    tau = float(info.tau)
+    t_first = max(float(info.min_time), 0.25 * tau)
     t_end = max(length_tau * tau, 1.5 * t_first)
     targets = np.geomspace(t_first, t_end, checkpoints)
     build_cpu = time.process_time() - c0
-    w, f_p = info["channel_width"], info["f_p"]
+    w, f_p = info.channel_width, info.f_p
     rows = []
     for tt in targets:
         n = int(math.ceil(tt / sim.dt)) - sim.step_count
@@ -117,12 +127,12 @@ def stderr_curve(method: str, concentration: float, n_particles: int, seed: int 
             continue
         mean, blk, floor, t_from, window = got
         se = max(blk, floor)
-        rows.append({"study": "stderr", "method": method, "concentration": float(info["concentration"]),
+        rows.append({"study": "stderr", "method": method, "concentration": float(info.concentration),
                      "n_particles": int(sc.n_particles), "n_total": int(sim.state.n), "seed": seed,
-                     "dt": float(sim.dt), "tau": tau, "min_time": float(info.get("min_time", 0.0)),
+                     "dt": float(sim.dt), "tau": tau, "min_time": float(info.min_time),
                      "time": float(sim.time), "cpu_seconds": time.process_time() - c0, "build_cpu_seconds": build_cpu,
                      "steady_from_time": t_from, "window_time": window,
-                     "mu_eff": f_p * w * w / (12.0 * mean), "mu_eff_stderr_rel": se / abs(mean),
+                     "mu_eff": float(theory.effective_viscosity(f_p, w, mean)), "mu_eff_stderr_rel": se / abs(mean),
                      "blocking_stderr_rel": blk / abs(mean), "floor_stderr_rel": floor / abs(mean)})
     return rows
 
@@ -141,10 +151,8 @@ SEEDS_FULL = (("pd", 0.0, 900, 4.0, (1, 2, 3, 4)), ("pd", 0.15, 1024, 4.5, (1, 2
 def sph_accuracy(n_particles: int, dt_factor=None, rtol: float = 0.01) -> dict:
     """SPH at c = 0 to steady state: error of mu_eff (12) against the prescribed viscosity and RMS
     error of the profile against the Poiseuille profile (9), with the CPU seconds spent."""
-    import refsim
-    from refsim import theory
     t0 = time.process_time()
-    r = refsim.run(method="sph", concentration=0.0, n_particles=n_particles, seed=0, dt_factor=dt_factor,
+    r = api.run(method="sph", concentration=0.0, n_particles=n_particles, seed=0, dt_factor=dt_factor,
                    until_steady=True, rtol=rtol)
     cpu = time.process_time() - t0
     nu = r.parameters.get("nu")
@@ -267,7 +275,6 @@ def plot_work_precision(rows, out: Path) -> None:
     for r in rows:
         if r["study"] == "stderr":
             curves.setdefault((r["method"], r["concentration"], r["n_particles"]), []).append(r)
-    colors = {("pd", False): "tab:blue", ("pd", True): "tab:red", ("sph", True): "tab:green"}
     styles = ["-", "--", ":", "-."]
     seen = {}
     for (m, c, n), cur in sorted(curves.items()):
@@ -277,18 +284,18 @@ def plot_work_precision(rows, out: Path) -> None:
         k.append(n)
         x = [r["cpu_seconds"] for r in cur]
         y = [r["mu_eff_stderr_rel"] for r in cur]
-        col = colors.get(key, "k")
+        col = registry.color(m) if c > 0 else "k"
         # faint: windows shorter than one relaxation time, where the runner does not stop (they
         # cannot show the slow mode's variance); solid: the errors a run may report
         ax.loglog(x, y, ls, marker="o", ms=2, color=col, alpha=0.3)
         ok = [(a, b) for a, b, r in zip(x, y, cur) if float(r["window_time"]) >= float(r["tau"])]
         if ok:
-            ax.loglog(*zip(*ok), ls, marker="o", ms=4, color=col, label=f"{m.upper()} c = {c:.2f}, N = {n}")
+            ax.loglog(*zip(*ok), ls, marker="o", ms=4, color=col, label=f"{registry.label(m)} c = {c:.2f}, N = {n}")
         ax.annotate(f"N={n}", (x[-1], y[-1]), fontsize=7, xytext=(3, 0), textcoords="offset points")
     for r in rows:
         if r["study"] == "seed_scatter":
             ax.loglog([r["cpu_seconds"]], [r["seed_scatter_rel"]], "*", ms=11, color="k")
-            ax.annotate(f"seed scatter {r['method'].upper()} c={r['concentration']:.2f} N={r['n_particles']}",
+            ax.annotate(f"seed scatter {registry.label(r['method'])} c={r['concentration']:.2f} N={r['n_particles']}",
                         (r["cpu_seconds"], r["seed_scatter_rel"]), fontsize=7, xytext=(4, 4),
                         textcoords="offset points")
     ax.set_xlabel("CPU seconds (one core)")
@@ -318,50 +325,3 @@ def plot_work_precision(rows, out: Path) -> None:
     fig.savefig(tmp, dpi=120)
     tmp.replace(out / "work_precision.png")
     plt.close(fig)
-
-
-def add_parser(sub):
-    p = sub.add_parser("bench", help="throughput and work-precision benchmarks",
-                       description="Measure particle-steps/s, pairs per particle, steps per neighbour "
-                                   "rebuild and peak memory per method and N; optionally speed against error.")
-    p.add_argument("--quick", action="store_true", help="small sizes, short timing (under a minute)")
-    p.add_argument("--large", action="store_true", help="also N = 1.6e5")
-    p.add_argument("--methods", default="pd,sph", help="comma-separated methods (default pd,sph)")
-    p.add_argument("--work-precision", action="store_true", dest="work_precision",
-                   help="also run the work-precision study (writes PNG and CSV to --out)")
-    p.add_argument("--out", default=None, help="folder for work_precision.png/csv")
-    p.add_argument("--json", default=None, help="write {'runs': [...]} to this file")
-    p.set_defaults(func=cmd_bench)
-
-
-def cmd_bench(a) -> int:
-    from .plugins import methods as installed
-    from .scene import SceneError
-    ms = [m for m in a.methods.split(",") if m]
-    for m in ms:
-        if m not in installed() or m == "analytic":
-            raise SceneError("methods", m, "particle methods among " + ", ".join(sorted(set(installed()) - {"analytic"})))
-    if a.work_precision and not a.out:
-        raise SceneError("--out", None, "a folder for the work-precision PNG and CSV")
-    sizes = (2500, 10000) if a.quick else SIZES + (LARGE if a.large else ())
-    seconds = 2.0 if a.quick else 6.0
-    concs = (0.15,) if a.quick else (0.0, 0.15)
-    print(f"{'method':<7}{'N':>8}{'c':>6}{'Mps/s':>8}{'pairs/p':>9}{'steps/rebuild':>15}{'RSS MB':>9}")
-
-    def show(r):
-        print(f"{r['method']:<7}{r['n_particles']:>8}{r['concentration']:>6.2f}"
-              f"{r['particle_steps_per_second'] / 1e6:>8.3f}{r['pairs_per_particle']:>9.1f}"
-              f"{r['steps_per_rebuild']:>15.1f}{r['peak_rss_mb']:>9.0f}", flush=True)
-    rows = throughput(ms, sizes, concs, seconds, progress=show)
-    if a.json:
-        from .storage import atomic_write_json
-        keys = ("method", "n_particles", "concentration", "particle_steps_per_second", "pairs_per_particle",
-                "steps_per_rebuild", "peak_rss_mb")
-        atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
-                                   "machine": {"python": sys.version.split()[0], "numpy": np.__version__}})
-    if a.work_precision:
-        Path(a.out).mkdir(parents=True, exist_ok=True)
-        wp = work_precision(quick=a.quick, out=a.out,
-                            progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
-        print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")
-    return 0

@@ -147,7 +147,7 @@ def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rn
 def build_channel(*, n_particles: int, concentration: float, spacing: float, member_spacing: float,
                   mass: float, rng: np.random.Generator, radius_ratio: float = 0.05,
                   density_ratio: float = 2.0, proppant=None, exclusion: float | None = None,
-                  periodic_y: bool = False) -> Channel:
+                  displaced_gap: float | None = None, periodic_y: bool = False) -> Channel:
     """Build particles for a channel scene.
 
     Parameters
@@ -168,6 +168,11 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
         Explicit disk centres instead of random placement.
     exclusion : float, optional
         Lattice sites closer than this to a disk centre are removed (default ``R + 0.3 a``).
+    displaced_gap : float, optional
+        Instead of a fixed cut: remove exactly ``round(n_p pi (R - displaced_gap)^2 / a0^2)`` sites,
+        those nearest to a disk centre (the fluid an equilibrated disk of radius ``R - displaced_gap``
+        displaces; the cut lies half-way between the last removed and the first kept site).  The count
+        inside a fixed radius scatters by about a site per disk with the disk's lattice offset.
     periodic_y : bool
         Build a fully periodic box with no walls (for conservation tests).
     """
@@ -205,6 +210,11 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
         tree = cKDTree(np.column_stack([centres[:, 0] % w, centres[:, 1] % w if periodic_y else centres[:, 1]]),
                        boxsize=size)
         dist, _ = tree.query(np.column_stack([fluid[:, 0], fluid[:, 1]]), k=1)
+        if displaced_gap is not None:
+            d = np.sort(dist)
+            k = int(round(n_p * np.pi * (R - displaced_gap) ** 2 / spacing ** 2))
+            k = min(max(k, 0), len(d) - 1)
+            excl = float(0.5 * (d[k - 1] + d[k])) if k > 0 else float(0.5 * d[0])
         fluid = fluid[dist >= excl]
     n_f = len(fluid)
 

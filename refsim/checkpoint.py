@@ -49,7 +49,7 @@ from .storage import atomic_write
 
 FORMAT = "refsim-checkpoint"
 #: bump when the layout of the file or of the state tree changes: older files are then refused
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 META = "meta"
 #: dtype kinds an array of a checkpoint may have (bool, integers, floats, complex, text)
 ARRAY_KINDS = "biufcU"

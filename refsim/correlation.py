@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import api
+
 SCHEMA = "refsim.viscosity-correlation"
 SCHEMA_VERSION = 1
 CUBIC_MODEL = "einstein-cubic"
@@ -99,8 +101,8 @@ def _range(values):
     return (min(vals), max(vals)) if vals else (None, None)
 
 
-def _carrier(plan, results) -> dict:
-    fields = plan.get("fields", {})
+def _carrier(spec, results) -> dict:
+    fields = spec.get("fields", {})
     kind = fields.get("carrier", "newtonian")
     if kind != "power-law":
         return {"type": kind}
@@ -118,8 +120,7 @@ def _radius_ratio(results, kws) -> float:
     for r in results:
         if r is not None and _finite(r.scene.get("radius_ratio")):
             return float(r.scene["radius_ratio"])
-    import refsim
-    return float(refsim.make_scene(**kws[0]).radius_ratio)
+    return float(api.make_scene(**kws[0]).radius_ratio)
 
 
 def build(sweep_dir, fits=None, notes=None) -> dict:
@@ -128,9 +129,9 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
     from . import __version__
     from . import sweep as sw
     notes = [] if notes is None else notes
-    plan = sw.read_plan(sweep_dir)
+    spec = sw.read_sweep(sweep_dir)
     fits = fits if fits is not None else sw.fit_sweep(sweep_dir)
-    items = sw.results(sweep_dir, plan)
+    items = sw.results(sweep_dir, spec)
     rows = sw.summary_rows(items, with_body_force=True)
     groups: dict = {}
     for kw, res in items:
@@ -140,7 +141,7 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
         its = [it for k in keys for it in groups.get(k, [])]
         rr = _radius_ratio([r for _, r in its], [kw for kw, _ in its])
         return {"method": m, "n_particles": int(n), "radius_ratio": rr,
-                "resolution_R_over_a": rr * round(math.sqrt(n)), "carrier": _carrier(plan, [r for _, r in its])}
+                "resolution_R_over_a": rr * round(math.sqrt(n)), "carrier": _carrier(spec, [r for _, r in its])}
 
     rel = []
     for f in fits["cubic"]:
@@ -171,9 +172,9 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
                 "covariance": [[None if k_err is None else k_err ** 2]],
                 "paper_value": {"k": float(f.get("k_paper", 28.5))},
                 "fit": {"method": "generalised least squares, weighted by the seed scatter, the shared c = 0 "
-                                  "reference correlated (refsim.sweep.fit_cubic)" if f["weighted"] else
+                                  "reference correlated (refsim.analysis.fit_cubic)" if f["weighted"] else
                                   "unweighted least squares, standard error from the residuals "
-                                  "(no seed scatter; refsim.sweep.fit_cubic)",
+                                  "(no seed scatter; refsim.analysis.fit_cubic)",
                         "weighted": bool(f["weighted"]), "points": int(f["points"]), "dof": int(f["dof"]),
                         "chi2_dof": _f(f["chi2_dof"]), "abscissa": "placed concentration (c_placed)"},
             },
@@ -216,12 +217,12 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
                          + " (left out of the table)")
         if not nodes:
             continue
-        keys = [(m, n, g) for g in plan["body_forces"]]
+        keys = [(m, n, g) for g in spec["body_forces"]]
         sel = [r for r in rows if (r["method"], r["n_particles"]) == (m, n) and r["runs"]
                and r["concentration"] in {nd["c"] for nd in nodes}]
         entry = meta(m, n, keys)
         entry.update({
-            "body_forces": [None if g is None else float(g) for g in plan["body_forces"]],
+            "body_forces": [None if g is None else float(g) for g in spec["body_forces"]],
             "model": {
                 "name": POWER_LAW_MODEL,
                 "formula": "ln v_av = C + (1/n) ln f_p, eq. (13); f_p = M (2 + 1/n)^n (w/2)^-(n+1) v_av^n, eq. (11)",
@@ -247,7 +248,7 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
                          "(nothing to export: no fit could be made)")
     return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "refsim_version": __version__,
             "description": DESCRIPTION,
-            "source": {"sweep_folder": Path(sweep_dir).name, "sweep_plan": plan},
+            "source": {"sweep_folder": Path(sweep_dir).name, "sweep_plan": spec},
             "relative_viscosity": rel, "power_law": power}
 
 

@@ -14,14 +14,168 @@ Rules for implementers (the property kit in :mod:`refsim.testing` checks them):
    using ``sim.rng`` if it needs randomness.
 5. A :class:`Method` turns a validated :class:`~refsim.scene.Scene` into a
    :class:`~refsim.simulation.Simulation` (``build``) holding only the pieces the scene
-   needs, or overrides ``run`` to answer in closed form.
+   needs, with a :class:`RunInfo` as its ``info`` (what the shared run loop must know), or
+   overrides ``run`` to answer in closed form.
 """
 from __future__ import annotations
 
+import math
+import numbers
 from abc import ABC, abstractmethod
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import numpy as np
+
+
+class InfoError(ValueError):
+    """A :class:`RunInfo` value out of its contract: ``key`` the field, ``problem`` what it must be,
+    ``purpose`` what the runner needs it for.  The runner reports it as a
+    :class:`refsim.runner.MethodContractError` naming the method."""
+
+    def __init__(self, key: str, problem: str, purpose: str):
+        self.key, self.problem, self.purpose = key, problem, purpose
+        super().__init__(f"RunInfo.{key}: {problem}")
+
+
+def _number(lo=None, hi=None, lo_open=False, integer=False):
+    """A check: None for a finite (integer) number within the bounds, else what is wanted."""
+    bounds = ([f"{'>' if lo_open else '>='} {lo:g}"] if lo is not None else []) + \
+        ([f"<= {hi:g}"] if hi is not None else [])
+    want = ("an integer" if integer else "a finite number") + (" " + " and ".join(bounds) if bounds else "")
+
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral if integer else numbers.Real):
+            return want
+        v = float(v)
+        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or \
+                (hi is not None and v > hi):
+            return want
+        return None
+    return check
+
+
+def _band(v):
+    try:
+        lo, hi = (float(x) for x in v)
+    except (TypeError, ValueError):
+        return "a pair (lo, hi) of numbers"
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        return "a pair (lo, hi) of finite numbers with lo < hi"
+    return None
+
+
+def _optional(check):
+    return lambda v: None if v is None else check(v)
+
+
+class _NotGiven:
+    """The default of :attr:`RunInfo.relaxation_time`: left out (warned about), not None (declared absent)."""
+
+    def __repr__(self):
+        return "NOT_GIVEN"
+
+    def __reduce__(self):
+        return (_not_given, ())
+
+
+def _not_given():
+    return NOT_GIVEN
+
+
+NOT_GIVEN = _NotGiven()
+
+
+def _item(required: str, purpose: str, check, default=None, factory=None):
+    """A :class:`RunInfo` field: ``required`` is ``"always"``, ``"with proppant"``, ``"recommended"``
+    or ``"optional"``; ``purpose`` is what the runner reads it for (the docs table and the errors)."""
+    meta = {"required": required, "purpose": purpose, "check": check}
+    if required == "always":
+        return field(metadata=meta)
+    if factory is not None:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a method's ``build`` tells the shared run loop (:mod:`refsim.runner`) about the
+    :class:`~refsim.simulation.Simulation` it returns: the method -> runner contract.
+
+    Required fields have no default; the values are checked once, here, when the object is made
+    (:class:`InfoError` names the field, what it must be and what it is for).  The runner adds the
+    checks that depend on the simulation (``overlap_tolerance`` with rigid bodies, a warning for a
+    left-out ``relaxation_time``).  ``docs/plugins.md`` (section 3) shows :meth:`table` and a test
+    keeps the two equal.  ``parameters`` (a dict) is the one part a method may still fill after
+    ``build`` made the object (e.g. the iterations of an overlap relaxation).
+    """
+
+    channel_width: float = _item("always", "w, the width in mu_eff = f_p w^2 / (12 v_av) (12) and the range "
+                                 "of the profile layers", _number(0.0, lo_open=True))
+    f_p: float = _item("always", "the driving force per area f_p of (12) (rho_f g0: held fixed at every c, "
+                       "the particles get g = g0 rho_f / rho_s)", _number(0.0))
+    density: float = _item("always", "rho_s of (33), reported in result.json", _number(0.0, lo_open=True))
+    concentration: float = _item("always", "the placed proppant fraction c, reported in result.json",
+                                 _number(0.0, 1.0))
+    n_proppant: int = _item("always", "the number of disks, reported in result.json", _number(0, integer=True))
+    default_max_time: float = _item("always", "the cap on simulated time of an until-steady run without "
+                                    "max_time", _number(0.0, lo_open=True))
+    min_time: float = _item("always", "the bound on the start-up transient: an until-steady run averages and "
+                            "tests for steady state only after it (about one viscous time w^2 / (pi^2 nu) "
+                            "when disks must rearrange; less at c = 0 from the exact profile)", _number(0.0))
+    y_bounds: tuple = _item("always", "the band (lo, hi) mobile particles must stay in (Channel.y_bounds): "
+                            "the divergence watch's check for particles through a wall", _band)
+    overlap_tolerance: float | None = _item(
+        "with proppant", "the overlap of two disks the divergence watch allows", _optional(_number(0.0)))
+    relaxation_time: float | None = _item(
+        "recommended", "tau, the relaxation time of the slowest fluctuating mode (the viscous time "
+        "w^2 / (pi^2 nu) of a particle fluid): the slow-mode floor std(v) / sqrt(T / 2 tau) of v_av_stderr "
+        "and the shortest averaging window (one tau) of an until-steady run; without it the error bars "
+        "are blocking-only, 3-4x too small for a fluctuating particle fluid (measured for PD); None "
+        "declares a method without a fluctuating slow mode (SPH's laminar fluid at c = 0)",
+        lambda v: None if v is None or v is NOT_GIVEN else _number(0.0, lo_open=True)(v), default=NOT_GIVEN)
+    sample_every: int = _item("optional", "steps between centre-of-mass samples", _number(1, integer=True), 1)
+    profile_every: int = _item("optional", "steps between profile samples", _number(1, integer=True), 5)
+    channel_width_definition: str = _item("optional", "the convention of w in words (see refsim/channel.py)",
+                                          lambda v: None if isinstance(v, str) else "a string", "w = n a0")
+    parameters: dict = _item("optional", "every physical parameter used (a, m, f, a_cut, dt, t*, g, ...), "
+                             "written to result.json", lambda v: None if isinstance(v, dict) else "a dict",
+                             factory=dict)
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            problem = f.metadata["check"](v)
+            if problem:
+                raise InfoError(f.name, f"{v!r} is not {problem}", f.metadata["purpose"])
+        if isinstance(self.y_bounds, list):
+            object.__setattr__(self, "y_bounds", tuple(self.y_bounds))
+
+    @property
+    def relaxation_time_given(self) -> bool:
+        """False if ``relaxation_time`` was left out (the runner warns), True if a number or None."""
+        return self.relaxation_time is not NOT_GIVEN
+
+    @property
+    def tau(self) -> float | None:
+        """``relaxation_time`` as a number or None (left out counts as None)."""
+        return None if self.relaxation_time is NOT_GIVEN else self.relaxation_time
+
+    @classmethod
+    def table(cls) -> str:
+        """The contract as the Markdown table of ``docs/plugins.md``, section 3."""
+        words = {"always": "yes", "with proppant": "with rigid bodies", "recommended": "recommended (a warning if missing)"}
+        rows = ["| field | required | default | what the runner needs it for |", "| --- | --- | --- | --- |"]
+        for f in fields(cls):
+            req = f.metadata["required"]
+            if req == "always":
+                default = "–"
+            elif f.default_factory is dict:
+                default = "`{}`"
+            else:
+                default = f"`{f.default!r}`"
+            rows.append(f"| `{f.name}` | {words.get(req, 'no')} | {default} | {f.metadata['purpose']} |")
+        return "\n".join(rows)
 
 
 class ForceModel(ABC):
@@ -112,13 +266,26 @@ class Method(ABC):
     #: carrier rheologies (:data:`refsim.scene.CARRIERS`) the method can simulate; a scene with
     #: another is refused by :func:`refsim.make_scene` before any work
     carriers: ClassVar[tuple] = ("newtonian",)
+    #: the method's name in tables, legends and titles (empty: ``name``)
+    label: ClassVar[str] = ""
+    #: its colour in plots, any matplotlib colour (None: one of the default cycle)
+    color: ClassVar[str | None] = None
+    #: what ``refsim run --rtol`` plans from (:class:`refsim.plan.CostModel`: the measured
+    #: standard-error curves and their scaling with N); None: the method cannot be planned
+    cost_model: ClassVar = None
+
+    @classmethod
+    def closed_form(cls) -> bool:
+        """True for a method that answers in closed form (it overrides :meth:`run`): no particles to
+        benchmark, no sampling error to plan for."""
+        return cls.run is not Method.run
 
     def validate(self, scene) -> None:
         """Raise :class:`refsim.scene.SceneError` for a scene this method cannot run."""
 
     @abstractmethod
     def build(self, scene, rng: np.random.Generator):
-        """Return a :class:`refsim.simulation.Simulation` for ``scene``."""
+        """Return a :class:`refsim.simulation.Simulation` for ``scene`` whose ``info`` is a :class:`RunInfo`."""
 
     def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
         from .runner import run_simulation

@@ -1,8 +1,8 @@
 """Planning a run from the accuracy asked: ``refsim run --rtol R`` (issue 9, "Speed against error").
 
-The cost model is built from measured numbers (:data:`MEASURED`, the standard-error curves of
-``refsim bench --work-precision``, docs/images/work_precision.csv) and carried to other N by the
-scaling laws (21)-(28) of section 3.3:
+Each method declares its cost model (:class:`CostModel`, ``Method.cost_model``): measured numbers
+(for the built-ins the standard-error curves of ``refsim bench --work-precision``,
+docs/images/work_precision.csv) carried to other N by the scaling laws (21)-(28) of section 3.3:
 
 * **Variance law.**  The relative standard error of the steady mean of v_av (hence of mu_eff,
   eq. (12)) over a window of length T falls as ``A / sqrt(T)``: the runner's error is the larger
@@ -35,6 +35,8 @@ import csv
 import math
 from dataclasses import asdict, dataclass
 
+from . import theory
+from .api import make_scene
 from .scene import SceneError
 
 #: Default cap on the predicted CPU seconds of a plan (an rtol costing more is refused).
@@ -45,105 +47,40 @@ N_MAX = 40_000
 CANDIDATES = tuple(k * k for k in (30, 32, 36, 40, 45, 50, 60, 70, 80, 90, 100, 120, 140, 160, 180, 200))
 #: Planned max_time over the predicted run length (a cap; the stopping rule ends the run).
 MAX_TIME_FACTOR = 2.0
-#: Exponents of A(N) beyond the measured range (see the module docstring), by (method, disks?).
-A_EXPONENT = {("pd", False): -0.25, ("pd", True): 0.25, ("sph", False): 0.0, ("sph", True): 0.0}
-#: Exponent of tau(N): (25) for PD, fixed nu for SPH.
-TAU_EXPONENT = {"pd": 0.5, "sph": 0.0}
+@dataclass(frozen=True)
+class CostModel:
+    """What :func:`plan_run` plans a method from: its measured standard-error curves and how they
+    carry to other N (the module docstring).  A method declares its own as ``Method.cost_model``.
 
-#: Measured by ``refsim bench --work-precision --out docs/images`` (see docs/work-precision.md for
-#: the machine): one run per (method, c, N), seed 1; derived from docs/images/work_precision.csv by
-#: :func:`table_from_csv`.  Per N: dt, tau, min_time, steady_start (MSER start at the end of the
-#: run), s = relative std of v_av (the floor times sqrt(max(T / 2 tau, 1))) and B = blocking relative
-#: SE x sqrt(window), each the largest over the last third of the curve (conservative), n_total
-#: (particles with walls and members), rate (particle-steps per CPU second), build (CPU s).
-#: SPH's slowest viscous time w^2 / (pi^2 nu), w = 60, nu = 0.4225 at every N (DESIGN.md), for
-#: rows that do not carry it.  SPH at c = 0 has no noise to speak of: its run stops at the first
-#: check after min_time, so the measured run length is taken as min_time.
-SPH_VISCOUS_TIME = 863.3
+    Attributes
+    ----------
+    measured : dict
+        ``{0.0: {N: row}, 0.15: {N: row}}``: per N, from the end of one run's curve (seed 1) of
+        ``refsim bench --work-precision`` (:func:`table_from_rows`): dt, tau, min_time, steady_start
+        (MSER start), s = relative std of v_av, B = blocking relative SE x sqrt(window), n_total,
+        rate (particle-steps per CPU second), build (CPU s).  The c = 0.15 rows stand for every c > 0.
+    a_exponent : (float, float)
+        Exponent of A(N) beyond the measured range, at c = 0 and with disks.
+    tau_exponent : float
+        Exponent of the relaxation time tau(N) (and of min_time and the steady start).
+    dt_exponent : float
+        Exponent of the default time step dt(N): -1/2 for a step in units of t* (26), 0 for a fixed one.
+    slow_mode_at_c0 : bool
+        False for a fluid without a fluctuating slow mode at c = 0 (its run needs no window of tau).
+    source : str
+        Where the numbers were measured.
+    """
+
+    measured: dict
+    a_exponent: tuple = (0.0, 0.0)
+    tau_exponent: float = 0.0
+    dt_exponent: float = -0.5
+    slow_mode_at_c0: bool = True
+    source: str = ""
+
+
 MEASURED_FROM = "docs/images/work_precision.csv (refsim bench --work-precision, 2-core machine, one core)"
-MEASURED: dict = {('pd', 0.0): {900: {'B': 0.44603,
-                                      'build': 0.0,
-                                      'dt': 0.0641275,
-                                      'min_time': 516.165,
-                                      'n_total': 1020,
-                                      'rate': 2090900.0,
-                                      's': 0.05383,
-                                      'steady_start': 538.158,
-                                      'tau': 172.055},
-                                2500: {'B': 0.14352,
-                                       'build': 0.0,
-                                       'dt': 0.0384765,
-                                       'min_time': 860.274,
-                                       'n_total': 2700,
-                                       'rate': 2268600.0,
-                                       's': 0.01614,
-                                       'steady_start': 1057.33,
-                                       'tau': 286.758},
-                                10000: {'B': 0.14307,
-                                        'build': 0.0,
-                                        'dt': 0.0192382,
-                                        'min_time': 1720.55,
-                                        'n_total': 10400,
-                                        'rate': 2216900.0,
-                                        's': 0.01192,
-                                        'steady_start': 1720.59,
-                                        'tau': 573.516}},
-                  ('pd', 0.15): {1024: {'B': 0.40788,
-                                        'build': 0.07,
-                                        'dt': 0.0601195,
-                                        'min_time': 550.575,
-                                        'n_total': 1174,
-                                        'rate': 1671800.0,
-                                        's': 0.05493,
-                                        'steady_start': 817.626,
-                                        'tau': 183.525},
-                                 2500: {'B': 0.18725,
-                                        'build': 0.1,
-                                        'dt': 0.0384765,
-                                        'min_time': 860.274,
-                                        'n_total': 2705,
-                                        'rate': 2023200.0,
-                                        's': 0.02623,
-                                        'steady_start': 884.959,
-                                        'tau': 286.758}},
-                  ('sph', 0.0): {900: {'B': 2e-05,
-                                       'bias': -0.00102707,
-                                       'build': 0.0,
-                                       'dt': 0.375588,
-                                       'min_time': 319.25,
-                                       'n_total': 1020,
-                                       'rate': 762300.0,
-                                       's': 0.0,
-                                       'steady_start': 259.156,
-                                       'tau': 863.253},
-                                 2500: {'B': 1e-05,
-                                        'bias': -0.000264398,
-                                        'build': 0.0,
-                                        'dt': 0.225353,
-                                        'min_time': 251.494,
-                                        'n_total': 2700,
-                                        'rate': 1344700.0,
-                                        's': 0.0,
-                                        'steady_start': 224.902,
-                                        'tau': 863.253}},
-                  ('sph', 0.15): {900: {'B': 0.15828,
-                                        'build': 0.01,
-                                        'dt': 0.375588,
-                                        'min_time': 2634.24,
-                                        'n_total': 964,
-                                        'rate': 1037600.0,
-                                        's': 0.00685,
-                                        'steady_start': 3310.44,
-                                        'tau': 664.833},
-                                  2500: {'B': 0.12927,
-                                         'build': 0.01,
-                                         'dt': 0.225353,
-                                         'min_time': 2634.24,
-                                         'n_total': 2591,
-                                         'rate': 1365200.0,
-                                         's': 0.00677,
-                                         'steady_start': 3292.41,
-                                         'tau': 664.833}}}
+
 
 
 @dataclass(frozen=True)
@@ -188,6 +125,7 @@ class Plan:
     stderr_coefficient: float
     n_given: bool
     reason: str
+    closed_form: bool = False
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -200,17 +138,25 @@ class Plan:
 
 # --------------------------------------------------------------------------- measured table
 def table_from_csv(path) -> dict:
-    """The :data:`MEASURED` table from a work_precision.csv (rows ``study = stderr``, seed 1)."""
-    curves: dict = {}
+    """``{(method, c): {N: row}}`` from a work_precision.csv (:func:`table_from_rows`); the
+    ``measured`` of each built-in method's :class:`CostModel` is its part of the committed CSV."""
     with open(path, newline="") as fh:
-        for r in csv.DictReader(fh):
-            if r["study"] == "sph_c0_accuracy" and r["dt_factor"] == "auto":
-                r = dict(r, min_time=r["time"], build_cpu_seconds="0")   # stops at its first check
-                r["tau"] = r["tau"] or str(SPH_VISCOUS_TIME)
-            elif r["study"] != "stderr" or r["seed"] != "1":
-                continue
-            key = (r["method"], 0.0 if float(r["concentration"]) == 0 else 0.15)
-            curves.setdefault(key, {}).setdefault(int(r["n_particles"]), []).append(r)
+        return table_from_rows(list(csv.DictReader(fh)))
+
+
+def table_from_rows(rows) -> dict:
+    """``{(method, c): {N: row}}`` (c = 0.0, or 0.15 for any c > 0) from the rows of
+    ``refsim bench --work-precision`` (:func:`refsim.bench.stderr_curve`; strings or numbers): per
+    (method, c, N) the end of the seed-1 curve, B and s the largest over its last third.  An SPH-like
+    ``sph_c0_accuracy`` row (a run that stops at its first check) counts with ``min_time`` = its time."""
+    curves: dict = {}
+    for r in rows:
+        if r["study"] == "sph_c0_accuracy" and str(r["dt_factor"]) == "auto":
+            r = dict(r, min_time=r["time"], build_cpu_seconds="0")   # stops at its first check
+        elif r["study"] != "stderr" or str(r["seed"]) != "1":
+            continue
+        key = (r["method"], 0.0 if float(r["concentration"]) == 0 else 0.15)
+        curves.setdefault(key, {}).setdefault(int(r["n_particles"]), []).append(r)
     out: dict = {}
     for key, by_n in curves.items():
         for n, rows in by_n.items():
@@ -235,6 +181,18 @@ def table_from_csv(path) -> dict:
     return out
 
 
+def model_of(method: str) -> CostModel:
+    """The installed method's :class:`CostModel`; SceneError if it has none."""
+    from .registry import get_method
+    model = get_method(method).cost_model
+    if model is None:
+        from .registry import methods
+        have = ", ".join(n for n, (cls, _) in sorted(methods().items()) if cls.cost_model is not None)
+        raise SceneError("method", method, f"a method with a measured cost model to plan from ({have}); "
+                         "see refsim.plan.CostModel")
+    return model
+
+
 def _loglog(table: dict, key: str, n: int, exponent: float) -> float:
     """``table[N][key]`` interpolated log-log in N, extrapolated with ``N^exponent``."""
     ns = sorted(table)
@@ -253,7 +211,6 @@ def _nearest(table: dict, n: int) -> int:
 
 
 def _valid(method: str, concentration: float, n: int) -> bool:
-    from . import make_scene
     try:
         make_scene(method=method, concentration=concentration, n_particles=n, until_steady=True)
     except SceneError:
@@ -266,25 +223,24 @@ def _lattice(n: int) -> int:
 
 
 def predict(method: str, concentration: float, rtol: float, n_particles: int, dt=None, dt_factor=None,
-            table=None) -> dict:
+            model: CostModel | None = None) -> dict:
     """The cost model at one N: dt, tau, start, window, total time, steps and CPU seconds."""
-    table = MEASURED if table is None else table
+    model = model_of(method) if model is None else model
     disks = concentration > 0
-    data = table[(method, 0.15 if disks else 0.0)]
+    data = model.measured[0.15 if disks else 0.0]
     n = _lattice(n_particles)
     ref = _nearest(data, n)
     d = data[ref]
     scale = n / ref
-    t_star_scale = scale ** -0.5                                    # t* ~ N^-1/2, (26) with (21)-(22)
-    dt_default = d["dt"] * t_star_scale
+    dt_default = d["dt"] * scale ** model.dt_exponent               # t* ~ N^-1/2, (26) with (21)-(22)
     if dt is None and dt_factor is not None:
-        dt = dt_factor * t_star_at(n)
+        dt = dt_factor * theory.t_star_at(n)
     step = dt_default if dt is None else float(dt)
-    tau = d["tau"] * scale ** TAU_EXPONENT[method]
-    min_time = d["min_time"] * scale ** TAU_EXPONENT[method]
+    tau = d["tau"] * scale ** model.tau_exponent
+    min_time = d["min_time"] * scale ** model.tau_exponent
     start = d["steady_start"] / d["tau"] * tau                    # MSER start of the steady part
-    ea = A_EXPONENT[(method, disks)]
-    sd = _loglog({k: {"s": max(v["s"], 1e-9)} for k, v in data.items()}, "s", n, ea - TAU_EXPONENT[method] / 2)
+    ea = model.a_exponent[disks]
+    sd = _loglog({k: {"s": max(v["s"], 1e-9)} for k, v in data.items()}, "s", n, ea - model.tau_exponent / 2)
     B = _loglog({k: {"B": max(v["B"], 1e-9)} for k, v in data.items()}, "B", n, ea)
     rate = _loglog({k: {"r": v["rate"]} for k, v in data.items()}, "r", n, 0.0)
     build = _loglog({k: {"b": max(v["build"], 1e-3)} for k, v in data.items()}, "b", n, 1.5)
@@ -292,8 +248,8 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
     window = max((B / rtol) ** 2, 2.0 * tau * (sd / rtol) ** 2 if sd > rtol else 0.0)
     A = max(B, sd * math.sqrt(2.0 * tau))
     # the runner averages only after min_time and over at least one relaxation time (Run.window_long_enough);
-    # the SPH fluid alone has no fluctuating slow mode (no relaxation_time, no such window)
-    total = max(start, min_time) + max(window, 0.0 if (method == "sph" and not disks) else tau)
+    # a fluid without a fluctuating slow mode (SPH's) needs no such window at c = 0
+    total = max(start, min_time) + max(window, tau if (disks or model.slow_mode_at_c0) else 0.0)
     n_total = d["n_total"] * scale
     steps = int(math.ceil(total / step))
     cpu = build + steps * n_total / rate
@@ -302,35 +258,28 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
             "rate": rate, "build": build, "n_total": n_total}
 
 
-def t_star_at(n: int) -> float:
-    """t* of (26) at N lattice sites with m, a, f of (30) scaled by (21)-(22): 0.7695 sqrt(4e4 / N)."""
-    from .theory import scale_pd, t_star
-    p = scale_pd(0.3, 0.09, 0.3, 1.0, 40_000, n)
-    return float(t_star(p["m"], p["a"], p["f"]))
-
-
 def plan_run(method: str, concentration: float, rtol: float, n_particles: int | None = None, *,
              dt: float | None = None, dt_factor: float | None = None,
-             max_cpu_seconds: float = MAX_CPU_SECONDS, table=None) -> Plan:
+             max_cpu_seconds: float = MAX_CPU_SECONDS, model: CostModel | None = None) -> Plan:
     """Choose N (unless given), time step and averaging window so that mu_eff (12) reaches the
     relative standard error ``rtol`` at the least predicted CPU time.
 
     Raises :class:`SceneError` (field ``rtol``) before any work when no candidate reaches
     ``rtol`` within ``max_cpu_seconds``, naming the smallest reachable rtol.
     """
-    from . import make_scene
-    if method == "analytic":
+    from .registry import get_method
+    if get_method(method).closed_form():
         n = 2500 if n_particles is None else int(n_particles)
         return Plan(method, float(concentration), float(rtol), n, float("nan"), 0.0, 0.0, 0.0, 0.0, 0, 0.0,
-                    0.0, n_particles is not None, "the analytic method is a closed form: no sampling error to plan for")
+                    0.0, n_particles is not None, f"the {method} method is a closed form: no sampling error to "
+                    "plan for", closed_form=True)
     if not (isinstance(rtol, (int, float)) and 1e-4 <= rtol <= 0.5):
         raise SceneError("rtol", rtol, "a number in [0.0001, 0.5]")
-    table = MEASURED if table is None else table
-    key = (method, 0.15 if concentration > 0 else 0.0)
-    if key not in table:
-        have = ", ".join(f"{m} c={c}" for m, c in sorted(table))
-        raise SceneError("method", method, f"a method with measured work-precision data to plan from ({have})")
-    data = table[key]
+    model = model_of(method) if model is None else model
+    data = model.measured.get(0.15 if concentration > 0 else 0.0)
+    if not data:
+        raise SceneError("concentration", concentration, f"a concentration {method}'s cost model has measured "
+                         f"data for ({', '.join(f'c = {c:g}' for c in sorted(model.measured))})")
     if n_particles is not None:
         make_scene(method=method, concentration=concentration, n_particles=int(n_particles), dt=dt,
                    dt_factor=dt_factor, until_steady=True)        # a bad N or dt fails here, before any work
@@ -338,7 +287,7 @@ def plan_run(method: str, concentration: float, rtol: float, n_particles: int | 
     else:
         lo = min(data)
         cands = [n for n in CANDIDATES if lo <= n <= N_MAX and _valid(method, concentration, n)]
-    preds = [predict(method, concentration, rtol, n, dt, dt_factor, table) for n in cands]
+    preds = [predict(method, concentration, rtol, n, dt, dt_factor, model) for n in cands]
     best = min(preds, key=lambda p: p["cpu"])
     if best["cpu"] > max_cpu_seconds:
         # smallest reachable rtol: the window that fits the CPU cap at each candidate N
@@ -364,7 +313,7 @@ def plan_run(method: str, concentration: float, rtol: float, n_particles: int | 
         why_n = f"N = {best['n']} as given"
     d_ref = data[best["ref"]]
     if "bias" in d_ref:
-        ext += (f"; SPH at c = 0 is noise-free, its error is the bias, measured {d_ref['bias']:+.2g} against "
+        ext += (f"; {method} at c = 0 is noise-free, its error is the bias, measured {d_ref['bias']:+.2g} against "
                 f"the prescribed viscosity at N = {best['ref']}")
     dt_txt = "the method's default (largest stable) step" if dt is None and dt_factor is None else "the given step"
     reason = (f"{why_n}; dt = {best['dt']:.4g}, {dt_txt}; the relative standard error is the larger of "
@@ -392,7 +341,7 @@ def plan_scene(scene, n_given: bool, max_cpu_seconds: float = MAX_CPU_SECONDS) -
 
 def describe(plan: Plan) -> str:
     """One paragraph for the CLI: what was chosen and why."""
-    if plan.method == "analytic":
+    if plan.closed_form:
         return f"plan: {plan.reason}"
     return (f"plan: chose N = {plan.n_particles}, dt = {plan.dt:.4g}, averaging window {plan.window:.4g} "
             f"(run about {plan.total_time:.4g}, at most max_time = {plan.max_time:.4g}; predicted "
@@ -417,7 +366,6 @@ def plan_fields(scene=None, max_cpu_seconds: float = MAX_CPU_SECONDS, **fields):
     given).  N counts as given when it is a keyword, a key of the scene file, or the scene is a
     :class:`~refsim.scene.Scene` object.  Returns ``(None, fields)`` for a run of fixed length.
     """
-    from . import make_scene
     from .scene import Scene
     sc = make_scene(scene, **dict(fields))
     if sc.steps is not None or sc.time is not None:
@@ -425,7 +373,7 @@ def plan_fields(scene=None, max_cpu_seconds: float = MAX_CPU_SECONDS, **fields):
     n_given = fields.get("n_particles") is not None or fields.get("particles") is not None or \
         isinstance(scene, Scene) or (scene is not None and _n_in_scene_file(scene))
     plan = plan_scene(sc, n_given, max_cpu_seconds=max_cpu_seconds)
-    if plan.method == "analytic":
+    if plan.closed_form:
         return plan, fields
     new = dict(fields)
     new.pop("particles", None)

@@ -12,7 +12,6 @@ import numpy as np
 
 from .storage import atomic_write_bytes
 
-COLORS = {"pd": "tab:blue", "sph": "tab:red", "analytic": "tab:green"}
 
 
 def _figure(ncols, nrows=1, size=(4.6, 3.8)):

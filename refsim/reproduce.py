@@ -15,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plots
+from . import api
+from . import plots, registry
 from . import sweep as _sweep
 from .scene import SceneError
 from .storage import atomic_write_bytes
+from .analysis import fit_cubic
+from .summary import summary_rows
 
 #: Every size of ``refsim reproduce``.  Keys matching :data:`refsim.sweep.RUN_FIELDS`
 #: (rtol, max_time, steps, time, init, dt_factor) are passed to every run; None = method default.
@@ -78,11 +81,8 @@ PRESETS = {
 }
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots", "powerlaw")
 FIRST_SEED = 0  # the seed of single-run panels (figures 2-4): sweeps use seeds 0..K-1
-NAMES = {"pd": "PD", "sph": "SPH", "analytic": "analytic"}
-
-
 def _name(m):
-    return NAMES.get(m, m)
+    return registry.label(m)
 
 
 def _write_csv(path, header, rows) -> None:
@@ -190,7 +190,7 @@ def fig6(p, out, stream=None, **executor):
     from .theory import einstein, fit34
     stream = stream or sys.stdout
     _main_sweep(p, out, **executor)
-    rows = _sweep.summary_rows(_sweep.results(Path(out) / "sweep"))
+    rows = summary_rows(_sweep.results(Path(out) / "sweep"))
     K = p["seeds"]
     panels_series, table = [], []
     print(f"figure 6: mu_s(c)/mu_s(0), mean +- std over {K} seeds, N = {p['particles']}", file=stream)
@@ -204,12 +204,12 @@ def fig6(p, out, stream=None, **executor):
                   f"{r['mu_rel_std']:>8.4f}{r['runs']:>4}{e:>10.4f}{f:>8.4f}", file=stream)
             table.append((m, r["concentration"], r["c_placed"], r["n_particles"], r["runs"], r["mu_rel"],
                           r["mu_rel_std"], r["mu_rel_err"], e, f))
-        fit = _sweep.fit_cubic(sel)
+        fit = fit_cubic(sel)
         print(f"{_name(m)}: 1 + 2c + k c^3 fit: k = {fit['k']:.4g} +- {fit['k_err']:.2g} (the paper: 28.5)",
               file=stream)
         panels_series.append((f"{_name(m)}, mean $\\pm$ std over {K} seeds",
                               [r["c_placed"] for r in sel], [r["mu_rel"] for r in sel],
-                              plots.nan_to_zero([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], plots.COLORS.get(m, f"C{k}")))
+                              plots.nan_to_zero([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], registry.color(m, k)))
     plots.relative_viscosity([("", panels_series)], Path(out) / "fig6.png",
                              f"Figure 6: relative viscosity, N = {p['particles']}, {K} seeds"
                              + _caveat(executor))
@@ -247,14 +247,14 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                     if failures is None:
                         raise
                     failures.append(exc)
-            if not (folder / _sweep.PLAN_FILE).exists():
+            if not (folder / _sweep.SWEEP_FILE).exists():
                 continue
             items = _sweep.results(folder)
             done = [(kw, r) for kw, r in items if r is not None]
             if not done:
                 continue
             ra = float(done[0][1].scene["radius_ratio"]) * round(math.sqrt(n))
-            for row in _sweep.summary_rows(items):
+            for row in summary_rows(items):
                 if row["runs"]:
                     points.append((m, n, ra, row))
     table, panels = [], []
@@ -290,7 +290,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                 table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
                               fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof))
             series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
-                           plots.COLORS.get(m, f"C{k}"), fit))
+                           registry.color(m, k), fit))
         panels.append((c, series))
     if panels:
         plots.resolution(panels, Path(out) / "fig7_resolution.png",
@@ -316,11 +316,11 @@ def fig7(p, out, existing=False, **executor):
     for m in p["methods"]:
         series = []
         for folder, n, k, marker in (("sweep", p["particles"], p["seeds"], "s"), ("sweep_2N", n2, k2, "o")):
-            rows = [r for r in _sweep.summary_rows(_sweep.results(Path(out) / folder)) if r["method"] == m]
+            rows = [r for r in summary_rows(_sweep.results(Path(out) / folder)) if r["method"] == m]
             what = f"mean $\\pm$ std over {k} seeds" if k > 1 else "single run"
             series.append((f"N = {n}: {what}", [r["c_placed"] for r in rows], [r["mu_rel"] for r in rows],
                            plots.nan_to_zero([r["mu_rel_std"] for r in rows]) if k > 1 else None, marker,
-                           "k" if marker == "s" else plots.COLORS.get(m, "C0")))
+                           "k" if marker == "s" else registry.color(m)))
             table += [(m, n, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"], r["mu_rel_std"])
                       for r in rows]
         panels.append((_name(m), series))
@@ -336,12 +336,11 @@ def fig7(p, out, existing=False, **executor):
 def snapshots(p, out, **_):
     """Particle positions like figures 2 (PD after 50 steps) and 3 (SPH after equilibration):
     built by the method's ``build`` for the first seed, advanced ``snapshot_steps``."""
-    import refsim
-    from .plugins import get_method
+    from .registry import get_method
     panels, rows = [], []
     for m in p["methods"]:
         for c in p["snapshot_concentrations"]:
-            scene = refsim.make_scene(method=m, concentration=c, n_particles=p["particles"], seed=FIRST_SEED)
+            scene = api.make_scene(method=m, concentration=c, n_particles=p["particles"], seed=FIRST_SEED)
             try:
                 sim = get_method(m).build(scene, np.random.default_rng(scene.seed))
             except NotImplementedError as exc:
@@ -350,7 +349,7 @@ def snapshots(p, out, **_):
             steps = int(p["snapshot_steps"].get(m, 0))
             sim.run(steps)
             x, kind = sim.state.x.copy(), sim.state.kind.copy()
-            w = sim.info["channel_width"]
+            w = sim.info.channel_width
             panels.append((f"{_name(m)}, c = {c:g}, after {steps} steps", x, kind, max(w, sim.box.lx)))
             rows += [(m, c, steps, xi, yi, int(ki)) for (xi, yi), ki in zip(x, kind)]
     if not panels:
@@ -366,9 +365,8 @@ def powerlaw(p, out, stream=None, **executor):
     of ``powerlaw_indices``, at ``powerlaw_forces`` body forces (v_av doubling from one to the next),
     one sweep per n in ``DIR/powerlaw_n<n>``.  Draws the profiles with (9) and ln v_av against ln f_p
     with the fit of (13), and prints n and M recovered against the prescribed ones."""
-    import refsim
     from .analysis import fit_power_law
-    from .plugins import get_method
+    from .registry import get_method
     from .theory import poiseuille_profile, v_average, v_max
     stream = stream or sys.stdout
     failures = executor.pop("failures", None)
@@ -381,7 +379,7 @@ def powerlaw(p, out, stream=None, **executor):
     print(f"{'n':>6}{'n_fit':>9}{'+-':>7}{'M':>11}{'M_fit':>11}{'+-':>9}{'rms(9)/v_m':>12}{'v_av/(10)-1':>13}",
           file=stream)
     for n in p["powerlaw_indices"]:
-        base = refsim.make_scene(method="sph", n_particles=N, carrier="power-law", behavior_index=n)
+        base = api.make_scene(method="sph", n_particles=N, carrier="power-law", behavior_index=n)
         par = get_method("sph").parameters(base)
         M, g0 = float(f"{par['consistency']:.12g}"), par["g0"]
         forces = [float(f"{g0 * 2.0 ** (n * (k - (p['powerlaw_forces'] // 2))):.12g}")
@@ -453,35 +451,3 @@ def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, exi
         print(f"wrote {Path(out) / (name + '.png')} and {Path(out) / (name + '.csv')}", file=sys.stderr)
     if failures:
         raise _sweep.SweepError("; ".join(dict.fromkeys(str(e) for e in failures)))
-
-
-def add_parser(sub) -> None:
-    p = sub.add_parser("reproduce", help="the paper's figures 4-7 and snapshots (2-3), the resolution study, "
-                       "the power-law carrier (PNG + CSV)", description=(
-        "Run the sweep a figure needs into DIR/sweep (fig7 also DIR/sweep_2N), resuming an interrupted one, "
-        "and write DIR/<fig>.png and DIR/<fig>.csv. figs 4-6 share one sweep; sizes: refsim.reproduce.PRESETS."))
-    p.add_argument("figure", choices=FIGURES + ("all",))
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--quick", dest="preset", action="store_const", const="quick", help="small, fast (default)")
-    g.add_argument("--full", dest="preset", action="store_const", const="full", help="the paper's sizes")
-    g.add_argument("--resolution", dest="preset", action="store_const", const="resolution",
-                   help="fig7 only: mu_rel against R/a = 2..10, one sweep per (method, N) in DIR/<method>_N<N>")
-    p.add_argument("--existing", action="store_true",
-                   help="with --resolution: draw from the finished runs in DIR, run nothing")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
-    g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.set_defaults(func=cmd_reproduce, preset="quick")
-
-
-def cmd_reproduce(a) -> int:
-    workers = _sweep._count(a.workers, "--workers") if a.workers else None
-    try:
-        reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler, existing=a.existing)
-    except _sweep.SweepError as exc:
-        print(f"refsim: error: {exc}", file=sys.stderr)
-        return 3
-    return 0
-
-

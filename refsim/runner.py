@@ -2,23 +2,21 @@
 from __future__ import annotations
 
 import math
-import numbers
+import re
 import time as _time
 import warnings
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-from . import analysis
+from . import analysis, theory
 from . import checkpoint as _ck
+from .interfaces import InfoError, RunInfo, _number
 from .observers import COMVelocity, ProppantSpread, VelocityProfile
 from .result import Result
-from .storage import temp_files
+from .storage import CHECKPOINT, LEGACY_CHECKPOINT, temp_files  # noqa: F401  (runner.CHECKPOINT)
 
-#: the checkpoint of a stopped run in its folder (data only, :mod:`refsim.checkpoint`)
-CHECKPOINT = "checkpoint.npz"
-#: the pickled checkpoint of refsim before the data-only format: never read, refused by name
-LEGACY_CHECKPOINT = "checkpoint.pkl"
 
 
 #: the most steps a run may take (as ``Scene.steps``), also when they follow from a time and dt
@@ -44,9 +42,9 @@ def _version() -> str:
 # ------------------------------------------------------------------------- the method -> runner contract
 class MethodContractError(RuntimeError):
     """A method's ``build`` returned a :class:`~refsim.simulation.Simulation` that breaks the contract
-    the runner relies on (:data:`INFO_CONTRACT`): a bug in the method, not in the scene.
+    the runner relies on (:class:`refsim.interfaces.RunInfo`): a bug in the method, not in the scene.
 
-    ``method`` names the method, ``key`` the ``sim.info`` key (or ``"speed_limit"``) at fault."""
+    ``method`` names the method, ``key`` the :class:`RunInfo` field (or ``"speed_limit"``) at fault."""
 
     def __init__(self, method: str, key: str, problem: str, purpose: str):
         self.method, self.key = method, key
@@ -65,98 +63,50 @@ def _contract_error(method, key, message):
 
 
 class MethodContractWarning(UserWarning):
-    """A key of ``sim.info`` the runner can do without, at a cost the warning names."""
+    """A :class:`RunInfo` field the runner can do without, at a cost the warning names."""
 
 
-def _number(lo=None, hi=None, lo_open=False, integer=False):
-    """A check: None for a finite (integer) number within the bounds, else what is wanted."""
-    bounds = ([f"{'>' if lo_open else '>='} {lo:g}"] if lo is not None else []) + \
-        ([f"<= {hi:g}"] if hi is not None else [])
-    want = ("an integer" if integer else "a finite number") + (" " + " and ".join(bounds) if bounds else "")
-
-    def check(v):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral if integer else numbers.Real):
-            return want
-        v = float(v)
-        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or \
-                (hi is not None and v > hi):
-            return want
-        return None
-    return check
+#: The contract, by field of :class:`RunInfo`: ``key: (when required, what for, check)``.
+INFO_CONTRACT = {f.name: (f.metadata["required"], f.metadata["purpose"], f.metadata["check"])
+                 for f in fields(RunInfo)}
 
 
-def _y_bounds(v):
+def build_checked(method, scene, rng):
+    """``method.build(scene, rng)``, with a :class:`RunInfo` value out of its contract reported as
+    :class:`MethodContractError` naming the method, then :func:`check_info`."""
     try:
-        lo, hi = (float(x) for x in v)
-    except (TypeError, ValueError):
-        return "a pair (lo, hi) of numbers"
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        return "a pair (lo, hi) of finite numbers with lo < hi"
-    return None
-
-
-def _tau(v):
-    return None if v is None else _number(0.0, lo_open=True)(v)
-
-
-#: What the runner reads from ``sim.info``: ``key: (when required, what for, check)``.  ``"always"``
-#: keys must be present; ``"with proppant"`` ones when the simulation has rigid bodies;
-#: ``"recommended"`` ones are warned about (:class:`MethodContractWarning`) when missing; the rest
-#: have the default in the "what for" text.  Checked by :func:`check_info` when ``build`` returns.
-INFO_CONTRACT = {
-    "channel_width": ("always", "w, the width in mu_eff = f_p w^2 / (12 v_av) (12) and the range of the "
-                      "profile layers", _number(0.0, lo_open=True)),
-    "f_p": ("always", "the driving force per area f_p of (12) (rho_f g0, the same at every c)", _number(0.0)),
-    "density": ("always", "rho_s of (33), reported in result.json", _number(0.0, lo_open=True)),
-    "concentration": ("always", "the placed proppant fraction c, reported in result.json", _number(0.0, 1.0)),
-    "n_proppant": ("always", "the number of disks, reported in result.json", _number(0, integer=True)),
-    "default_max_time": ("always", "the cap on simulated time of an until-steady run without max_time",
-                         _number(0.0, lo_open=True)),
-    "min_time": ("always", "the bound on the start-up transient: an until-steady run averages and tests "
-                 "for steady state only after it", _number(0.0)),
-    "y_bounds": ("always", "the band (lo, hi) mobile particles must stay in: the divergence watch's "
-                 "check for particles through a wall", _y_bounds),
-    "overlap_tolerance": ("with proppant", "the overlap of two disks the divergence watch allows",
-                          _number(0.0)),
-    "relaxation_time": ("recommended", "the relaxation time tau of the slowest mode: the slow-mode floor "
-                        "of v_av_stderr and the shortest averaging window of an until-steady run", _tau),
-    "sample_every": ("optional", "steps between centre-of-mass samples (default 1)", _number(1, integer=True)),
-    "profile_every": ("optional", "steps between profile samples (default 5)", _number(1, integer=True)),
-    "channel_width_definition": ("optional", "the convention of w in words (default 'w = n a0')",
-                                 lambda v: None if isinstance(v, str) else "a string"),
-    "parameters": ("optional", "every physical parameter used, written to result.json (default {})",
-                   lambda v: None if isinstance(v, dict) else "a dict"),
-}
+        sim = method.build(scene, rng)
+    except InfoError as exc:
+        raise MethodContractError(getattr(method, "name", "?"), exc.key, f"RunInfo.{exc.key} = {exc.problem}", exc.purpose) from None
+    except TypeError as exc:
+        missing = re.search(r"RunInfo\.__init__\(\) missing .*?'(\w+)'", str(exc))
+        if missing is None:
+            raise
+        key = missing.group(1)
+        raise MethodContractError(getattr(method, "name", "?"), key, f"RunInfo lacks {key!r}", INFO_CONTRACT[key][1]) from None
+    check_info(sim, getattr(method, "name", type(method).__name__))
+    return sim
 
 
 def check_info(sim, method_name: str = "?") -> None:
-    """Check the :class:`~refsim.simulation.Simulation` a method's ``build`` returned against
-    :data:`INFO_CONTRACT` and its ``speed_limit``; raise :class:`MethodContractError` naming the first
-    missing or bad key and what it is for, warn (:class:`MethodContractWarning`) for a missing
-    ``relaxation_time``."""
+    """Check what only the simulation can tell of its :class:`RunInfo` (the values were checked when
+    it was made): that ``sim.info`` is one, ``overlap_tolerance`` where there are rigid bodies, a
+    finite ``speed_limit``; warn (:class:`MethodContractWarning`) for a left-out ``relaxation_time``.
+    Raises :class:`MethodContractError` naming the field and what it is for."""
     info = getattr(sim, "info", None)
-    if not isinstance(info, dict):
-        raise MethodContractError(method_name, "info", "sim.info is not a dict", "everything it reports")
+    if not isinstance(info, RunInfo):
+        raise MethodContractError(method_name, "info", f"sim.info is a {type(info).__name__}, not a "
+                                  "refsim.RunInfo", "everything it reports")
     bodies = getattr(sim, "bodies", None)
-    has_bodies = bodies is not None and getattr(bodies, "n", 0) > 0
-    for key, (when, purpose, check) in INFO_CONTRACT.items():
-        if key not in info:
-            if when == "always" or (when == "with proppant" and has_bodies):
-                raise MethodContractError(method_name, key, f"sim.info lacks {key!r}"
-                                          + (" (the simulation has rigid bodies)" if when != "always" else ""),
-                                          purpose)
-            if when == "recommended":
-                warnings.warn(f"method {method_name!r}: sim.info has no {key!r} ({purpose}), so its error "
-                              f"bars are blocking-only, 3-4x too small for a fluctuating particle fluid; set "
-                              f"it, or set it to None for a method without a fluctuating slow mode "
-                              f"(docs/plugins.md, section 3)", MethodContractWarning, stacklevel=2)
-            continue
-        if when == "with proppant" and not has_bodies:
-            continue
-        problem = check(info[key])
-        if problem:
-            raise MethodContractError(method_name, key, f"sim.info[{key!r}] = {info[key]!r} is not {problem}",
-                                      purpose)
+    if bodies is not None and getattr(bodies, "n", 0) > 0 and info.overlap_tolerance is None:
+        raise MethodContractError(method_name, "overlap_tolerance", "RunInfo lacks 'overlap_tolerance' (the "
+                                  "simulation has rigid bodies)", INFO_CONTRACT["overlap_tolerance"][1])
+    if not info.relaxation_time_given:
+        warnings.warn(f"method {method_name!r}: RunInfo has no 'relaxation_time' "
+                      f"({INFO_CONTRACT['relaxation_time'][1]}), so its error bars are blocking-only, 3-4x "
+                      f"too small for a fluctuating particle fluid; set it, or set it to None for a method "
+                      f"without a fluctuating slow mode (docs/plugins.md, section 3)", MethodContractWarning,
+                      stacklevel=2)
     limit = getattr(sim, "speed_limit", None)
     if _number(0.0, lo_open=True)(limit):
         raise MethodContractError(method_name, "speed_limit", f"sim.speed_limit = {limit!r} is not a finite "
@@ -191,14 +141,14 @@ class Run:
         info = sim.info
         dt = sim.dt
         self.com = COMVelocity()
-        self.sample_every = max(1, int(info.get("sample_every", 1)))
+        self.sample_every = info.sample_every
         sim.attach(self.com, self.sample_every)
         self.spread = None
         if sim.bodies is not None and sim.bodies.n:
-            self.spread = ProppantSpread(info["channel_width"])
+            self.spread = ProppantSpread(info.channel_width)
             sim.attach(self.spread, self.sample_every)
-        self.profile = VelocityProfile(info["channel_width"], scene.n_layers, block=20)
-        sim.attach(self.profile, max(1, int(info.get("profile_every", 5))))
+        self.profile = VelocityProfile(info.channel_width, scene.n_layers, block=20)
+        sim.attach(self.profile, info.profile_every)
         if scene.profile_every:
             sim.attach(self.profile.snapshot, scene.profile_every)
         if scene.steps is not None:
@@ -206,9 +156,9 @@ class Run:
         elif scene.time is not None:
             self.max_steps, self.adaptive = _step_count("time", scene.time, dt, 1e-9), False
         else:
-            max_time = scene.max_time or info["default_max_time"]
+            max_time = scene.max_time or info.default_max_time
             self.max_steps, self.adaptive = _step_count("max_time", max_time, dt), True
-        self.min_steps = int(math.ceil(info.get("min_time", 0.0) / dt)) if self.adaptive else 0
+        self.min_steps = int(math.ceil(info.min_time / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
         self.wall_seconds = 0.0
         self.stopped_because = ""
@@ -237,7 +187,7 @@ class Run:
         if not self.adaptive:
             return 0
         t, _ = self.com.arrays()
-        return int(np.searchsorted(t, self.sim.info.get("min_time", 0.0) - 1e-9 * self.sim.dt))
+        return int(np.searchsorted(t, self.sim.info.min_time - 1e-9 * self.sim.dt))
 
     def slow_mode_floor(self, start: int) -> float:
         """A lower bound on the standard error of the mean COM velocity from the slowest
@@ -245,7 +195,7 @@ class Run:
         of a mode that relaxes in ``tau`` (the method's ``relaxation_time``).  Blocking cannot see
         correlations longer than the window; seed-to-seed scatter in PD is 3-4x the blocking
         error without this floor."""
-        tau = self.sim.info.get("relaxation_time")
+        tau = self.sim.info.tau
         t, v = self.com.arrays()
         if not tau or len(v) - start < 2:
             return 0.0
@@ -259,7 +209,7 @@ class Run:
         neither blocking nor :meth:`slow_mode_floor` could bound the error honestly (measured:
         PD windows of ~0.3 tau reported 1.6 % where the seeds scattered by 7 %; the integrated
         autocorrelation time of the PD centre-of-mass velocity is 0.2-0.5 tau at N = 1600)."""
-        tau = self.sim.info.get("relaxation_time")
+        tau = self.sim.info.tau
         t, _ = self.com.arrays()
         return not tau or (len(t) > start and float(t[-1] - t[start]) >= tau)
 
@@ -333,7 +283,7 @@ class Run:
                       std_rel=float(np.std(v[start:], ddof=1) / mean) if mean and len(v) - start > 1 else np.inf)
         # a start at MSER's search limit (half the series after min_time) means "not steady yet"
         first = self.transient_index()
-        tau = self.sim.info.get("relaxation_time")
+        tau = self.sim.info.tau
         if not start - first < 0.45 * (len(self.com.v) - first):
             status["waiting"] = "a steady part (the series after min_time still drifts)"
         elif not self.window_long_enough(start):
@@ -368,13 +318,13 @@ class Run:
         rtol = self.scene.rtol
         if "rel_err" in st and np.isfinite(st["rel_err"]) and st["window"] > 0:
             T = st["window"]
-            tau = self.sim.info.get("relaxation_time") or 0.0
+            tau = self.sim.info.tau or 0.0
             need = T * (st["blocking_rel"] / rtol) ** 2
             if tau and st["std_rel"] > rtol:
                 need = max(need, 2.0 * tau * (st["std_rel"] / rtol) ** 2)
             need = max(need, tau)
             return min(max(need - T, 0.0), left_cap), "A/sqrt(T) from this run"
-        transient_left = max(float(sim.info.get("min_time", 0.0)) - sim.time, 0.0)
+        transient_left = max(float(sim.info.min_time) - sim.time, 0.0)
         if "planned_total" not in st:
             st["planned_total"] = self._planned_total()
             self.status = st
@@ -411,7 +361,7 @@ class Run:
             return (f"step {sim.step_count}/{self.max_steps} ({100 * frac:.1f} %), t = {sim.time:.4g}; "
                     f"{tail}; {eta}")
         cap = f"cap t = {self.max_steps * sim.dt:.4g}"
-        min_time = float(info.get("min_time", 0.0))
+        min_time = float(info.min_time)
         st = self.status or {}
         if sim.time < min_time - 1e-9 * sim.dt:
             head = (f"t = {sim.time:.4g}: start-up transient, averaging from t = {min_time:.4g} (min_time)")
@@ -449,8 +399,8 @@ class Run:
         else:
             mean, err = float(est.mean), max(float(est.stderr), self.slow_mode_floor(start))
         t_from = float(t[min(start, len(t) - 1)]) if len(t) else 0.0
-        w, f_p = info["channel_width"], info["f_p"]
-        mu = f_p * w ** 2 / (12.0 * mean) if mean else float("nan")
+        w, f_p = info.channel_width, info.f_p
+        mu = float(theory.effective_viscosity(f_p, w, mean)) if f_p > 0 and mean > 0 else float("nan")
         mu_err = abs(mu) * err / abs(mean) if mean else float("nan")
         y, vp, vp_err = self.profile.average(t_from)
         fit = analysis.fit_parabola(y - 0.5 * w, vp)
@@ -463,21 +413,21 @@ class Run:
             disks = {"proppant_xy": np.array(sim.bodies.pos, dtype=float),
                      "proppant_radius": np.array(sim.bodies.radius, dtype=float)}
         return Result(
-            method=self.method_name, concentration=float(info["concentration"]),
+            method=self.method_name, concentration=float(info.concentration),
             n_particles=int(scene.n_particles), n_total=int(n), seed=int(scene.seed), steps=int(sim.step_count), dt=float(sim.dt),
             time=float(sim.time), channel_width=float(w),
-            channel_width_definition=info.get("channel_width_definition", "w = n a0"),
-            body_force=float(sim.gravity), density=float(info["density"]), f_p=float(f_p),
+            channel_width_definition=info.channel_width_definition,
+            body_force=float(sim.body_force), density=float(info.density), f_p=float(f_p),
             v_av=mean, v_av_stderr=err, mu_eff=float(mu), mu_eff_stderr=float(mu_err),
             parabola_deviation=float(fit.deviation),
             profile={"y": y.tolist(), "v": vp.tolist(), "v_stderr": vp_err.tolist()},
             wall_seconds=float(self.wall_seconds),
             particle_steps_per_second=float(n * sim.step_count / self.wall_seconds) if self.wall_seconds else 0.0,
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
-            v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.get("n_proppant", 0)),
+            v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.n_proppant),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
             stopping_rule=self.stopping_rule,
-            scene=scene.to_dict(), parameters=dict(info.get("parameters", {})),
+            scene=scene.to_dict(), parameters=dict(info.parameters),
             snapshots=list(self.profile.snapshots),
             series={"time": t, "com_velocity": v,
                     **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {}),
@@ -503,8 +453,7 @@ def start_run(method, scene) -> Run:
     """Build ``scene`` with ``method`` (its rng from the scene's seed) and check what ``build``
     returned against the runner's contract (:func:`check_info`) before any step."""
     rng = np.random.default_rng(scene.seed)
-    sim = method.build(scene, rng)
-    check_info(sim, getattr(method, "name", type(method).__name__))
+    sim = build_checked(method, scene, rng)
     return Run(method, scene, sim)
 
 
@@ -611,7 +560,7 @@ def load_checkpoint(out, method=None, scene=None) -> Run:
     if scene is not None and _ck.scene_hash(scene) != ck.scene_hash:
         raise _ck.CheckpointError(ck_path, "a checkpoint of another scene")
     _check_folder_scene(out, ck)
-    from .plugins import get_method
+    from .registry import get_method
     method = get_method(ck.scene.method if method is None else method)
     if method.name != ck.scene.method:
         raise _ck.CheckpointError(ck_path, f"a checkpoint of method {ck.scene.method!r}, not {method.name!r}")

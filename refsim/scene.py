@@ -248,3 +248,12 @@ def load_scene(path) -> Scene:
     if set(data) == {"scene"}:
         data = data["scene"]
     return scene_from_mapping(data)
+
+
+def saved_scene(scene: dict) -> dict:
+    """A scene dict as saved by any refsim version, completed with today's defaults for the fields
+    added since (a new field's default keeps the old behaviour), so that a committed study stays
+    done when :class:`refsim.Scene` grows."""
+    import json
+    from dataclasses import asdict
+    return json.loads(json.dumps({**asdict(Scene()), **scene}))

@@ -71,9 +71,9 @@ class LeapFrog(Integrator):
         free = sim.free_idx
         if isinstance(free, slice):
             st.x[free] += self.dt * st.v[free]
-            _wrap_rows(st.x[free], sim.box)
+            sim.box.wrap(st.x[free])
         else:
-            st.x[free] = _wrap_rows(st.x[free] + self.dt * st.v[free], sim.box)
+            st.x[free] = sim.box.wrap(st.x[free] + self.dt * st.v[free])
         if sim.bodies is not None:
             sim.bodies.drift(self.dt, sim.box)
             sim.bodies.place(st, sim.box)
@@ -81,13 +81,6 @@ class LeapFrog(Integrator):
         self._kick(sim, h)
         if sim.bodies is not None:
             sim.bodies.place(st, sim.box, positions=False)     # the kick changed velocities only
-
-
-def _wrap_rows(x, box: Box):
-    x[:, 0] %= box.lx
-    if box.periodic_y:
-        x[:, 1] = box.y_lo + (x[:, 1] - box.y_lo) % box.ly
-    return x
 
 
 class Simulation:
@@ -101,25 +94,33 @@ class Simulation:
     integrator : Integrator
     thermostat : Thermostat or None
     bodies : RigidBodies or None
-    gravity : float
+    body_force : float
         Body force per unit mass along x (``g`` of eq. 15/27), applied to mobile particles.
     skin : float
         Verlet skin of the neighbour list.
     rng : numpy.random.Generator
-    info : dict
-        Method-specific numbers the analysis needs (``channel_width``, ``f_p``, ``density``,
-        ``sound_speed``, ...).
+    info : RunInfo or None
+        What the shared run loop needs to know (:class:`refsim.interfaces.RunInfo`); a method's
+        ``build`` sets it, a simulation that is not a run (an equilibration, a test box) leaves it out.
+
+    The divergence watch (:meth:`watch`) fires beyond :attr:`speed_limit`, for a mobile particle
+    outside :attr:`y_bounds` and for two bodies overlapping by more than :attr:`overlap_tolerance`;
+    the last two come from ``info`` when it is given.
     """
 
     def __init__(self, state: ParticleState, box: Box, forces: list[ForceModel], integrator: Integrator,
                  thermostat: Thermostat | None = None, bodies: RigidBodies | None = None,
-                 gravity: float = 0.0, skin: float = 0.0, rng: np.random.Generator | None = None,
-                 info: dict | None = None, finder: str = "kdtree"):
+                 body_force: float = 0.0, skin: float = 0.0, rng: np.random.Generator | None = None,
+                 info=None, finder: str = "kdtree"):
         self.state, self.box, self.forces = state, box, list(forces)
         self.integrator, self.thermostat, self.bodies = integrator, thermostat, bodies
-        self.gravity = float(gravity)
+        self.body_force = float(body_force)
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.info = dict(info or {})
+        self.info = info
+        #: the band (lo, hi) mobile particles must stay in (None: the box) and the disk overlap the
+        #: watch allows
+        self.y_bounds = getattr(info, "y_bounds", None)
+        self.overlap_tolerance = getattr(info, "overlap_tolerance", None)
         cutoff = max((fm.cutoff for fm in self.forces), default=1.0)
         self.nlist = NeighbourList(cutoff, skin, finder)
         self.step_count = 0
@@ -166,8 +167,8 @@ class Simulation:
         for k, fm in enumerate(self.forces):
             sel = pairs.select(k, st.kind, fm.kinds)
             pe += fm.add_forces(st, pairs, sel)
-        if self.gravity:
-            st.f[self.mobile_idx, 0] += st.m[self.mobile_idx] * self.gravity
+        if self.body_force:
+            st.f[self.mobile_idx, 0] += st.m[self.mobile_idx] * self.body_force
         self.potential_energy = pe
         self.needs_forces = False
 
@@ -329,14 +330,14 @@ class Simulation:
                 msg = f"particle speed {np.sqrt(sp2.max()):.3g} beyond the limit {self.speed_limit:.3g}"
                 who, hint = np.nonzero(fast)[0], "time step too large or particles overlapping at the start"
             elif not self.box.periodic_y:
-                lo, hi = self.info.get("y_bounds", (self.box.y_lo, self.box.y_hi))
+                lo, hi = self.y_bounds or (self.box.y_lo, self.box.y_hi)
                 out = st.mobile & ((st.x[:, 1] < lo) | (st.x[:, 1] > hi))
                 if out.any():
                     msg, who = "particle passed through a wall", np.nonzero(out)[0]
                     hint = "time step too large or body force too strong"
         if msg is None and self.bodies is not None and self.bodies.n > 1:
             gap, i, j = self.bodies.min_gap(self.box)
-            tol = self.info.get("overlap_tolerance", np.inf)
+            tol = np.inf if self.overlap_tolerance is None else self.overlap_tolerance
             if gap < -tol:
                 msg, who = f"proppant bodies {i} and {j} overlap by {-gap:.3g}", ()
                 hint = "overlap at start or time step too large"

@@ -10,6 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+#: the checkpoint of a stopped run in its folder (data only, :mod:`refsim.checkpoint`)
+CHECKPOINT = "checkpoint.npz"
+#: the pickled checkpoint of refsim before the data-only format: never read, refused by name
+LEGACY_CHECKPOINT = "checkpoint.pkl"
+
 
 def temp_files(path) -> list[Path]:
     """The temporary files :func:`atomic_write` makes for ``path`` (left behind only by a kill)."""
@@ -145,11 +150,10 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
                 old = read_json(res).get("scene", {})
             except (OSError, ValueError, AttributeError):
                 old = {}
-            from .sweep import saved_scene
+            from .scene import saved_scene
             if not isinstance(old, dict) or saved_scene(old) != saved_scene(scene.to_dict()):
                 raise SceneError("out", str(out), "a folder without another scene's result "
                                  "(use --overwrite to replace it, or choose another --out)")
-        from .runner import CHECKPOINT, LEGACY_CHECKPOINT
         if (out / CHECKPOINT).exists():
             raise SceneError("out", str(out), "a folder without a stopped run "
                              "(continue it with `refsim run --resume DIR`, or --overwrite)")

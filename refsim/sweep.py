@@ -1,31 +1,25 @@
 """Sweeps over methods x concentrations x seeds x particle numbers x body forces (figures 6, 7).
 
-A sweep is a *plan* (the lists above plus the run options shared by every run), a folder
+A sweep is a *spec* (the lists above plus the run options shared by every run), a folder
 and an executor::
 
-    DIR/sweep.json                         the plan (atomic); another plan is refused
+    DIR/sweep.json                         the spec (atomic; its key is "plan"); another spec is refused
     DIR/runs/<method>_c<c>_N<N>_g<g>_s<seed>/result.json, arrays.npz   one Result per run
     DIR/summary.csv                        one row per (method, c, N, g), atomic
 
 A run is *done* when its folder holds a loadable ``result.json`` of the same scene (it is
 written last and atomically by :meth:`refsim.Result.save`), so re-running the same sweep
 after an interruption, even ``kill -9``, runs only what is missing; a run that had written a
-checkpoint continues from it.  Results are read back from the files in plan order, so the
+checkpoint continues from it.  Results are read back from the files in spec order, so the
 numbers do not depend on the executor or on the order in which runs finished.
 
-Relative viscosity (figure 6): for one run ``mu_rel = mu_eff(c, seed) / <mu_eff(0)>``, the
-reference being the mean over seeds at c = 0 of the same method, N and body force (c = 0 is
-added to the plan if missing).  ``mu_rel`` and ``mu_rel_std`` are the mean and sample standard
-deviation over seeds, the paper's error bars; ``mu_rel_err`` is the standard error of that mean
-including the uncertainty of the c = 0 reference (0 at c = 0, where the ratio is 1 by definition).
+The summary rows, their CSV and the fits are :mod:`refsim.summary`'s; this module plans the
+runs (the *run list*), guards the folder and executes.
 """
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import json
-import math
 import os
 import shutil
 import sys
@@ -35,16 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import SceneError
-from .storage import atomic_write_bytes, atomic_write_json, read_json
+from . import api
+from .scene import SceneError, saved_scene
+from .storage import atomic_write_json, read_json
+from .summary import fits, summary_rows, write_csv
 
-PLAN_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
+SWEEP_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
 #: Scene fields a sweep passes through unchanged to every run.
 RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor", "viscosity_model",
               "start_mu_rel", "carrier", "behavior_index", "consistency", "n_layers")
-COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
-           "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
-           "c_placed", "channel_width", "f_p")
 
 
 class SweepError(RuntimeError):
@@ -55,7 +48,7 @@ class RunFailed(RuntimeError):
     """One run of a sweep failed (a picklable stand-in for any exception raised in a worker)."""
 
 
-# --------------------------------------------------------------------------- the plan
+# --------------------------------------------------------------------------- the spec
 def _as_list(name, values, conv, what):
     if values is None or isinstance(values, (str, int, float)):
         values = [values]
@@ -97,9 +90,9 @@ def run_key(method, c, n, g, seed) -> str:
     return f"{method}_c{c:g}_N{n}_g{'def' if g is None else format(g, 'g')}_s{seed}"
 
 
-def make_plan(methods, concentrations, seeds, *, particles=(2500,), body_forces=(None,), seed_start=0,
+def define_sweep(methods, concentrations, seeds, *, particles=(2500,), body_forces=(None,), seed_start=0,
               notes=None, **fields) -> dict:
-    """Validate a sweep and return its plan (a JSON-able dict).  Raises :class:`SceneError`.
+    """Validate a sweep and return its spec (a JSON-able dict).  Raises :class:`SceneError`.
 
     ``seeds`` is a count K (seeds ``seed_start .. seed_start + K - 1``) or a list of seeds;
     ``fields`` are Scene fields shared by every run (``rtol=``, ``max_time=``, ...).
@@ -130,38 +123,36 @@ def make_plan(methods, concentrations, seeds, *, particles=(2500,), body_forces=
         raise SceneError(sorted(unknown)[0], fields[sorted(unknown)[0]],
                          f"a field a sweep passes to every run: {', '.join(RUN_FIELDS)}")
     fields = {k: v for k, v in sorted(fields.items()) if v is not None and v is not False}
-    plan = {"methods": methods, "concentrations": sorted(conc), "seeds": seeds, "particles": particles,
+    spec = {"methods": methods, "concentrations": sorted(conc), "seeds": seeds, "particles": particles,
             "body_forces": body_forces, "fields": fields}
     keys = set()
-    for scene in plan_scenes(plan, validate=True):
+    for scene in sweep_scenes(spec, validate=True):
         key = run_key(scene["method"], scene["concentration"], scene["n_particles"], scene["body_force"],
                       scene["seed"])
         if key in keys:
             raise SceneError("concentrations", conc, "values that differ in their 6 significant digits")
         keys.add(key)
-    return json.loads(json.dumps(plan))
+    return json.loads(json.dumps(spec))
 
 
-def plan_scenes(plan, validate=False):
-    """Scene dicts of every run, in plan order (method, N, body force, c, seed)."""
-    import refsim
-    for m, n, g, c, s in itertools.product(plan["methods"], plan["particles"], plan["body_forces"],
-                                           plan["concentrations"], plan["seeds"]):
-        kw = dict(method=m, concentration=c, n_particles=n, seed=s, body_force=g, **plan["fields"])
-        yield refsim.make_scene(**kw).to_dict() if validate else kw
+def sweep_scenes(spec, validate=False):
+    """Scene dicts of every run, in spec order (method, N, body force, c, seed)."""
+    for m, n, g, c, s in itertools.product(spec["methods"], spec["particles"], spec["body_forces"],
+                                           spec["concentrations"], spec["seeds"]):
+        kw = dict(method=m, concentration=c, n_particles=n, seed=s, body_force=g, **spec["fields"])
+        yield api.make_scene(**kw).to_dict() if validate else kw
 
 
 def _scene_dict(kw) -> dict:
-    import refsim
-    return json.loads(json.dumps(refsim.make_scene(**kw).to_dict()))
+    return json.loads(json.dumps(api.make_scene(**kw).to_dict()))
 
 
-def _plan_difference(old, new) -> str:
+def _sweep_difference(old, new) -> str:
     diff = [f"{k} {old.get(k)!r} there, {new.get(k)!r} asked" for k in new if old.get(k) != new.get(k)]
-    return "; ".join(diff) or "a different plan"
+    return "; ".join(diff) or "a different spec"
 
 
-def plan_grows(old: dict, new: dict) -> bool:
+def sweep_grows(old: dict, new: dict) -> bool:
     """True if ``new`` holds every run of ``old`` with the same run fields (more seeds, concentrations,
     particle numbers, body forces or methods): the sweep then grows in place, its runs kept."""
     if old.get("fields") != new.get("fields"):
@@ -170,15 +161,15 @@ def plan_grows(old: dict, new: dict) -> bool:
                for k in ("methods", "concentrations", "seeds", "particles", "body_forces"))
 
 
-def check_folder(out, plan, overwrite=False) -> None:
-    """Refuse a folder that holds another plan (unless ``overwrite``) or non-sweep files; a plan that
-    only adds runs to the one there (:func:`plan_grows`) is accepted."""
+def check_folder(out, spec, overwrite=False) -> None:
+    """Refuse a folder that holds another spec (unless ``overwrite``) or non-sweep files; a spec that
+    only adds runs to the one there (:func:`sweep_grows`) is accepted."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SceneError("out", str(out), "a folder (a file of that name exists)")
     if not out.exists() or overwrite:
         return
-    pf = out / PLAN_FILE
+    pf = out / SWEEP_FILE
     if not pf.exists():
         if any(out.iterdir()):
             raise SceneError("out", str(out), "a new or empty folder, or a sweep folder (holding sweep.json)")
@@ -186,22 +177,13 @@ def check_folder(out, plan, overwrite=False) -> None:
     try:
         old = read_json(pf)["plan"]
     except (OSError, ValueError, KeyError):
-        raise SceneError("out", str(out), f"a sweep folder with a readable {PLAN_FILE} (or --overwrite)") from None
-    if old != plan and not plan_grows(old, plan):
-        raise SceneError("out", str(out), "a folder of the same sweep plan, or of one it extends ("
-                         + _plan_difference(old, plan) + "); use --overwrite to replace it, or choose another --out")
+        raise SceneError("out", str(out), f"a sweep folder with a readable {SWEEP_FILE} (or --overwrite)") from None
+    if old != spec and not sweep_grows(old, spec):
+        raise SceneError("out", str(out), "a folder of the same sweep spec, or of one it extends ("
+                         + _sweep_difference(old, spec) + "); use --overwrite to replace it, or choose another --out")
 
 
 # --------------------------------------------------------------------------- one run
-def saved_scene(scene: dict) -> dict:
-    """A scene dict as saved by any refsim version, completed with today's defaults for the fields
-    added since (a new field's default keeps the old behaviour), so that a committed study stays
-    done when :class:`refsim.Scene` grows."""
-    from dataclasses import asdict
-    from .scene import Scene
-    return json.loads(json.dumps({**asdict(Scene()), **scene}))
-
-
 def load_done(folder, scene: dict):
     """The saved :class:`refsim.Result` in ``folder`` if it is whole and of ``scene``, else None."""
     from .result import Result
@@ -225,7 +207,6 @@ def run_one(kw: dict, folder: str):
 
 
 def _run_one(kw, folder):
-    import refsim
     from .runner import CHECKPOINT
     ck = folder / CHECKPOINT
     if ck.exists():
@@ -237,10 +218,10 @@ def _run_one(kw, folder):
         if same:
             for tmp in folder.glob(".*.tmp"):  # left by a write that was killed
                 tmp.unlink()
-            return refsim.resume(folder)
+            return api.resume(folder)
     if folder.exists():
         shutil.rmtree(folder)  # a half-written run is never reused
-    return refsim.run(out=folder, **kw)
+    return api.run(out=folder, **kw)
 
 
 def _die_with_parent():
@@ -334,7 +315,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     executor : concurrent.futures.Executor, optional
         Any executor (not shut down here); overrides ``workers`` and ``scheduler``.
     overwrite : bool
-        Discard a sweep of another plan (its runs too) in ``out``.
+        Discard a sweep of another spec (its runs too) in ``out``.
     progress : bool or callable
         True: one line per finished run on stderr; a callable gets ``(done, total, key, result_or_exc)``.
     **fields
@@ -345,32 +326,32 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     Raises
     ------
     SceneError
-        bad input or a folder of another plan, before any folder is created or run started.
+        bad input or a folder of another spec, before any folder is created or run started.
     SweepError
         some runs failed (the others are saved and summarised).
     """
     notes: list = []
-    plan = make_plan(methods, concentrations, seeds, particles=particles, body_forces=body_forces,
+    spec = define_sweep(methods, concentrations, seeds, particles=particles, body_forces=body_forces,
                      seed_start=seed_start, notes=notes, **fields)
     out = Path(out)
-    check_folder(out, plan, overwrite)
+    check_folder(out, spec, overwrite)
     say = _printer(progress)
     for n in notes:
         say(f"note: {n}")
     tasks = [(run_key(kw["method"], kw["concentration"], kw["n_particles"], kw["body_force"], kw["seed"]), kw)
-             for kw in plan_scenes(plan)]
-    fresh = overwrite and (out / PLAN_FILE).exists()
+             for kw in sweep_scenes(spec)]
+    fresh = overwrite and (out / SWEEP_FILE).exists()
     todo = [(k, kw) for k, kw in tasks if fresh or load_done(out / RUNS_DIR / k, _scene_dict(kw)) is None]
     ex = _Executor(workers, scheduler, executor, len(todo)) if todo else None
     try:
         with _lock(out):
-            for tmp in [*out.glob(f".{PLAN_FILE}.*.tmp"), *out.glob(f".{SUMMARY_FILE}.*.tmp")]:
+            for tmp in [*out.glob(f".{SWEEP_FILE}.*.tmp"), *out.glob(f".{SUMMARY_FILE}.*.tmp")]:
                 tmp.unlink(missing_ok=True)  # left by a sweep killed while writing
             if fresh:
                 shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
                 (out / SUMMARY_FILE).unlink(missing_ok=True)
             from . import __version__
-            atomic_write_json(out / PLAN_FILE, {"plan": plan, "runs": len(tasks), "refsim_version": __version__})
+            atomic_write_json(out / SWEEP_FILE, {"plan": spec, "runs": len(tasks), "refsim_version": __version__})
             say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
             failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []
             rows = summarize(out)
@@ -400,7 +381,7 @@ def _run_all(ex, todo, out, total, progress, say) -> list:
     """Submit ``todo`` to the executor, save/report each run as it finishes; return the failures."""
     t0, done, failed = time.monotonic(), total - len(todo), []
     # longest first (largest N, runs with proppant before c = 0), so the workers finish together;
-    # results are read back in plan order, so the order of submission changes no number
+    # results are read back in spec order, so the order of submission changes no number
     todo = sorted(todo, key=lambda t: (-t[1]["n_particles"], t[1]["concentration"] <= 0))
     futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k)): (k, kw) for k, kw in todo}
     pending = set(futures)
@@ -449,258 +430,33 @@ def _printer(progress):
 
 
 # --------------------------------------------------------------------------- reading back
-def read_plan(out) -> dict:
+def read_sweep(out) -> dict:
     try:
-        return read_json(Path(out) / PLAN_FILE)["plan"]
+        return read_json(Path(out) / SWEEP_FILE)["plan"]
     except (OSError, ValueError, KeyError):
-        raise SceneError("sweep folder", str(out), f"a folder holding a sweep ({PLAN_FILE})") from None
+        raise SceneError("sweep folder", str(out), f"a folder holding a sweep ({SWEEP_FILE})") from None
 
 
-def results(out, plan=None) -> list:
-    """``[(scene_kwargs, Result or None)]`` of every run of the sweep in ``out``, in plan order."""
-    plan = plan or read_plan(out)
+def results(out, spec=None) -> list:
+    """``[(scene_kwargs, Result or None)]`` of every run of the sweep in ``out``, in spec order."""
+    spec = spec or read_sweep(out)
     items = []
-    for kw in plan_scenes(plan):
+    for kw in sweep_scenes(spec):
         key = run_key(kw["method"], kw["concentration"], kw["n_particles"], kw["body_force"], kw["seed"])
         items.append((kw, load_done(Path(out) / RUNS_DIR / key, _scene_dict(kw))))
     return items
 
 
-def _stats(x):
-    x = np.asarray(x, float)
-    if not x.size:
-        return float("nan"), float("nan")
-    return float(x.mean()), (float(x.std(ddof=1)) if x.size > 1 else float("nan"))
-
-
-def summary_rows(items, with_body_force=False) -> list:
-    """Summary rows (see the module docstring) from ``[(scene_kwargs, Result or None)]``."""
-    from .analysis import mean_std_over_seeds
-    groups: dict = {}
-    for kw, res in items:
-        groups.setdefault((kw["method"], kw["n_particles"], kw["body_force"]), {}) \
-              .setdefault(kw["concentration"], []).append(res)
-    rows = []
-    for (m, n, g), by_c in groups.items():
-        ref_runs = [r for r in by_c.get(0.0, []) if r is not None]
-        mu0 = np.array([r.mu_eff for r in ref_runs])
-        ref, ref_std = _stats(mu0)
-        ref_sem = ref_std / math.sqrt(len(mu0)) if len(mu0) else float("nan")
-        for c in sorted(by_c):
-            runs = [r for r in by_c[c] if r is not None]
-            mu = np.array([r.mu_eff for r in runs])
-            if len(runs) and np.isfinite(ref):
-                st = mean_std_over_seeds(mu / ref)
-                rel, rel_std = st.mean, st.std
-            else:
-                rel = rel_std = float("nan")
-            mu_mean, mu_std = _stats(mu)
-            sem = mu_std / math.sqrt(len(mu)) if len(mu) else float("nan")
-            err = 0.0 if c == 0.0 else rel * math.hypot(sem / mu_mean, ref_sem / ref)
-            row = {"method": m, "concentration": c, "n_particles": n, "body_force": g, "runs": len(runs),
-                   "mu_rel": rel, "mu_rel_std": rel_std, "mu_rel_err": err, "mu_eff": mu_mean,
-                   "mu_eff_std": mu_std}
-            row["v_av"], row["v_av_std"] = _stats([r.v_av for r in runs])
-            row["parabola_deviation"] = _stats([r.parabola_deviation for r in runs])[0]
-            row["c_placed"] = _stats([r.concentration for r in runs])[0]
-            row["channel_width"] = _stats([r.channel_width for r in runs])[0]
-            row["f_p"] = _stats([r.f_p for r in runs])[0]
-            if not with_body_force:
-                row.pop("body_force")
-            rows.append(row)
-    return rows
-
-
 def summarize(out) -> list:
-    """Read every run of the sweep in ``out`` back, write ``summary.csv`` atomically, return its rows."""
-    plan = read_plan(out)
-    rows = summary_rows(results(out, plan), with_body_force=len(plan["body_forces"]) > 1)
-    cols = [c for c in COLUMNS if not rows or c in rows[0]]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (repr(float(v)) if isinstance(v, float) else ("default" if v is None else v))
-                    for k, v in r.items()})
-    atomic_write_bytes(Path(out) / SUMMARY_FILE, buf.getvalue().encode())
+    """Read every run of the sweep in ``out`` back, write ``summary.csv`` atomically, return its rows
+    (:func:`refsim.summary.summary_rows`)."""
+    spec = read_sweep(out)
+    rows = summary_rows(results(out, spec), with_body_force=len(spec["body_forces"]) > 1)
+    write_csv(Path(out) / SUMMARY_FILE, rows)
     return rows
-
-
-# --------------------------------------------------------------------------- fits
-def fit_cubic(rows, k_paper=28.5) -> dict:
-    """Least-squares k of mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (the form of eq. (34)) from summary rows
-    of one (method, N, body force), at the placed concentrations.
-
-    Generalised least squares with the full covariance of the mu_rel means: the points share the
-    c = 0 reference, Cov_ij = r_i r_j s_0^2 + delta_ij r_i^2 s_i^2 with s the relative standard
-    errors of the means.  Without seed scatter (one seed, or an exact method) the fit is unweighted
-    and k_err comes from the residuals.  Returns k, k_err, chi2_dof, dof, points, weighted.
-    """
-    ref = [r for r in rows if r["concentration"] == 0.0]
-    pts = [r for r in rows if r["concentration"] > 0 and np.isfinite(r["mu_rel"])]
-    c = np.array([r["c_placed"] for r in pts])
-    y = np.array([r["mu_rel"] for r in pts]) - 1 - 2 * c
-    x = c ** 3
-    out = {"points": len(pts), "dof": len(pts) - 1, "k_paper": k_paper}
-    if not pts:
-        return {**out, "k": float("nan"), "k_err": float("nan"), "chi2_dof": float("nan"), "weighted": False}
-    sem = lambda r: r["mu_eff_std"] / math.sqrt(r["runs"]) / r["mu_eff"]  # noqa: E731
-    s0 = sem(ref[0]) if ref and ref[0]["runs"] else float("nan")
-    s = np.array([sem(r) for r in pts])
-    r = np.array([p["mu_rel"] for p in pts])
-    if np.isfinite(s0) and np.all(np.isfinite(s)) and np.all(s > 0):
-        cov = s0 ** 2 * np.outer(r, r) + np.diag((r * s) ** 2)
-        W = np.linalg.inv(cov)
-        a = float(x @ W @ x)
-        k = float(x @ W @ y) / a
-        res = y - k * x
-        chi2 = float(res @ W @ res)
-        return {**out, "k": k, "k_err": 1 / math.sqrt(a), "weighted": True,
-                "chi2_dof": chi2 / out["dof"] if out["dof"] > 0 else float("nan")}
-    a = float(x @ x)
-    k = float(x @ y) / a
-    res = y - k * x
-    var = float(res @ res) / out["dof"] if out["dof"] > 0 else float("nan")
-    return {**out, "k": k, "k_err": math.sqrt(var / a), "chi2_dof": float("nan"), "weighted": False}
 
 
 def fit_sweep(out) -> dict:
-    """The fits of ``refsim fit``: ``{"cubic": [...], "power_law": [...]}`` (see :func:`fit_cubic`; the
-    power law (13) per (method, N, c) where body forces were swept, by :func:`refsim.analysis.fit_power_law`)."""
-    from .analysis import fit_power_law
-    plan = read_plan(out)
-    rows = summary_rows(results(out, plan), with_body_force=True)
-    cubic, power = [], []
-    for m, n, g in itertools.product(plan["methods"], plan["particles"], plan["body_forces"]):
-        sel = [r for r in rows if (r["method"], r["n_particles"], r["body_force"]) == (m, n, g)]
-        cubic.append({"method": m, "n_particles": n, "body_force": g, **fit_cubic(sel)})
-    if len(plan["body_forces"]) > 1:
-        for m, n, c in itertools.product(plan["methods"], plan["particles"], plan["concentrations"]):
-            sel = [r for r in rows if (r["method"], r["n_particles"], r["concentration"]) == (m, n, c)
-                   and r["runs"] and np.isfinite(r["v_av"])]
-            entry = {"method": m, "n_particles": n, "concentration": c, "points": len(sel)}
-            err = np.array([r["v_av_std"] / math.sqrt(r["runs"]) for r in sel])
-            v_err = err if len(sel) and np.all(np.isfinite(err)) and np.all(err > 0) else None
-            try:
-                f = fit_power_law([r["f_p"] for r in sel], [r["v_av"] for r in sel],
-                                  float(np.mean([r["channel_width"] for r in sel])), v_err=v_err)
-                entry.update(n=f.n, n_err=f.n_err, M=f.M, M_err=f.M_err, weighted=v_err is not None)
-            except ValueError as exc:
-                entry.update(error=str(exc))
-            power.append(entry)
-    return {"cubic": cubic, "power_law": power}
-
-
-# --------------------------------------------------------------------------- command line
-def add_parser(sub) -> None:
-    p = sub.add_parser("sweep", help="run methods x concentrations x seeds (x N x body forces)", description=(
-        "Run every missing run of a sweep into DIR/runs/<method>_c<c>_N<N>_g<g>_s<seed>/ and write "
-        "DIR/summary.csv. Re-running the same command after an interruption runs only what is missing."))
-    p.add_argument("--method", required=True, metavar="NAME[,NAME]", help="method name(s), comma-separated, e.g. pd,sph")
-    p.add_argument("--concentrations", required=True, metavar="C1,C2,...", help="proppant area fractions, e.g. 0,0.1,0.2,0.3")
-    p.add_argument("--seeds", required=True, metavar="K", help="number of seeds K (seeds 0..K-1, or from --seed-start)")
-    p.add_argument("--seed-start", default="0", dest="seed_start", metavar="S", help="first seed (default 0)")
-    p.add_argument("--particles", default="2500", metavar="N[,N2]", help="particle number(s) N, comma-separated (default 2500)")
-    p.add_argument("--body-forces", dest="body_forces", metavar="G1,G2", help="body forces g, comma-separated (default: the "
-                   "method's)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
-    g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler, e.g. tcp://host:8786")
-    from .cli import add_run_length_arguments
-    add_run_length_arguments(p, "each run")
-    p.add_argument("--out", required=True, metavar="DIR", help="the sweep folder")
-    p.add_argument("--overwrite", action="store_true", help="discard a sweep of another plan in --out")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=cmd_sweep)
-
-    f = sub.add_parser("fit", help="fit 1 + 2c + k c^3 (and n, M of (13)) to a sweep", description=(
-        "Weighted least-squares fit of mu_s(c)/mu_s(0) = 1 + 2c + k c^3 per method (eq. 34 has k = 28.5); "
-        "where body forces were swept, n and M of eq. (13) per (method, c). --export FILE.json also writes "
-        "the fits as a versioned correlation (schema refsim.viscosity-correlation) and FILE.csv beside it; "
-        "load it with refsim.theory.load_correlation."))
-    f.add_argument("sweep_dir", metavar="SWEEP_DIR")
-    f.add_argument("--export", metavar="FILE.json", help="write the fitted correlation (JSON, plus FILE.csv) "
-                   "for other codes; the folder must exist")
-    f.set_defaults(func=cmd_fit)
-
-
-def _count(text, name):
-    try:
-        v = _int(text)
-    except (TypeError, ValueError):
-        v = None
-    if v is None or v < (1 if name != "--seed-start" else 0):
-        raise SceneError(name, text, "a positive integer" if name != "--seed-start" else "an integer >= 0")
-    if name == "--workers" and v > (os.cpu_count() or 1):
-        raise SceneError(name, text, f"at most the {os.cpu_count() or 1} CPUs of this machine (a process each; "
-                         "use --scheduler for a cluster)")
-    return v
-
-
-def cmd_sweep(a) -> int:
-    kw = dict(methods=parse_list(a.method, str, "--method", "pd,sph"),
-              concentrations=parse_list(a.concentrations, float, "--concentrations", "0,0.1,0.2"),
-              seeds=_count(a.seeds, "--seeds"), seed_start=_count(a.seed_start, "--seed-start"),
-              particles=parse_list(a.particles, _int, "--particles", "900,1800"),
-              body_forces=parse_list(a.body_forces, float, "--body-forces", "1e-4,2e-4")
-              if a.body_forces else [None],
-              workers=_count(a.workers, "--workers") if a.workers else None, scheduler=a.scheduler,
-              out=a.out, overwrite=a.overwrite, progress=not a.quiet,
-              **{k: getattr(a, k, None) for k in RUN_FIELDS})
-    import signal
-
-    def _term(signum, frame):           # SIGTERM like Ctrl-C: stop, checkpoint, summarise
-        raise KeyboardInterrupt
-    old = signal.signal(signal.SIGTERM, _term)
-    try:
-        rows = sweep(**kw)
-    except SweepError as exc:
-        print(f"refsim: error: {exc}", file=sys.stderr)
-        return 3
-    finally:
-        signal.signal(signal.SIGTERM, old)
-    print_summary(rows)
-    print(f"wrote {Path(a.out) / SUMMARY_FILE}")
-    return 0
-
-
-def print_summary(rows, stream=None) -> None:
-    stream = stream or sys.stdout
-    print(f"{'method':<9}{'c':>6}{'N':>8}{'runs':>5}{'mu_rel':>10}{'std':>9}{'err':>9}{'mu_eff':>11}"
-          f"{'v_av':>11}", file=stream)
-    for r in rows:
-        g = f"  g = {r['body_force']:g}" if r.get("body_force") is not None else ""
-        print(f"{r['method']:<9}{r['concentration']:>6.3g}{r['n_particles']:>8}{r['runs']:>5}{r['mu_rel']:>10.4f}"
-              f"{r['mu_rel_std']:>9.4f}{r['mu_rel_err']:>9.4f}{r['mu_eff']:>11.5g}{r['v_av']:>11.5g}{g}", file=stream)
-
-
-def cmd_fit(a) -> int:
-    export = getattr(a, "export", None)
-    if export is not None:  # a bad target is refused before any fit
-        from .correlation import check_export_path
-        check_export_path(export)
-    res = fit_sweep(a.sweep_dir)
-    print("mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (eq. 34 of the paper: k = 28.5), at the placed concentrations")
-    for f in res["cubic"]:
-        g = "" if f["body_force"] is None else f", g = {f['body_force']:g}"
-        how = ("weighted by the seed scatter, c = 0 reference correlated" if f["weighted"]
-               else "unweighted (no seed scatter), error from the residuals")
-        print(f"  {f['method']} (N = {f['n_particles']}{g}): k = {f['k']:.4g} +- {f['k_err']:.2g}, "
-              f"chi2/dof = {f['chi2_dof']:.3g} ({f['dof']} dof, {f['points']} points; {how})")
-    if res["power_law"]:
-        print("power law (13): ln v_av = C + (1/n) ln f_p, n and M per (method, c)")
-        for f in res["power_law"]:
-            head = f"  {f['method']} (N = {f['n_particles']}) c = {f['concentration']:g}:"
-            if "error" in f:
-                print(f"{head} no fit ({f['error']})")
-            else:
-                print(f"{head} n = {f['n']:.4g} +- {f['n_err']:.2g}, M = {f['M']:.4g} +- {f['M_err']:.2g} "
-                      f"({f['points']} body forces, {'weighted' if f['weighted'] else 'unweighted'})")
-    if export is not None:
-        from .correlation import export as write_correlation
-        notes: list = []
-        json_path, csv_path = write_correlation(a.sweep_dir, export, fits=res, notes=notes)
-        for n in notes:
-            print(f"note: {n}", file=sys.stderr)
-        print(f"wrote {json_path} and {csv_path} (load with refsim.theory.load_correlation)")
-    return 0
+    """The fits of ``refsim fit`` for the sweep in ``out`` (:func:`refsim.summary.fits`)."""
+    spec = read_sweep(out)
+    return fits(spec, summary_rows(results(out, spec), with_body_force=True))

@@ -253,14 +253,13 @@ def check_force_model(model) -> None:
 # ---------------------------------------------------------------------------- methods
 def _method(method):
     from .interfaces import Method
-    from .plugins import get_method
+    from .registry import get_method
     m = get_method(method) if not isinstance(method, Method) else method
     return m, getattr(m, "name", type(m).__name__)
 
 
 def _closed_form(m) -> bool:
-    from .interfaces import Method
-    return type(m).run is not Method.run
+    return type(m).closed_form()
 
 
 def method_scene(method, **fields):
@@ -311,24 +310,23 @@ def check_method_validates(method, scene=None, bad=None) -> None:
 
 def check_method_info(method, scene=None) -> None:
     """``build`` returns a :class:`~refsim.Simulation` that keeps the runner's contract
-    (:func:`refsim.runner.check_info`: every required ``sim.info`` key, a finite ``speed_limit``), its
+    (:func:`refsim.runner.build_checked`: a :class:`~refsim.RunInfo` in ``sim.info``, a finite ``speed_limit``), its
     mobile particles start inside ``y_bounds`` and no thermostat or body is left without particles."""
-    from .runner import MethodContractError, check_info
+    from .runner import MethodContractError, build_checked
     from .simulation import Simulation
     m, name = _method(method)
     if _closed_form(m):
         return
     sc = scene if scene is not None else method_scene(m)
-    sim = m.build(sc, np.random.default_rng(sc.seed))
+    try:
+        sim = build_checked(m, sc, np.random.default_rng(sc.seed))
+    except MethodContractError as exc:
+        _fail("check_method_info", name, str(exc), f"give {exc.key!r} to the refsim.RunInfo of build "
+              "(docs/plugins.md, section 3: the table of fields)")
     if not isinstance(sim, Simulation):
         _fail("check_method_info", name, f"build returned a {type(sim).__name__}",
               "return a refsim.Simulation (or override run() for a closed form)")
-    try:
-        check_info(sim, name)
-    except MethodContractError as exc:
-        _fail("check_method_info", name, str(exc), f"add {exc.key!r} to sim.info in build (docs/plugins.md, "
-              "section 3: the table of keys)")
-    lo, hi = sim.info["y_bounds"]
+    lo, hi = sim.info.y_bounds
     y = sim.state.x[sim.state.mobile, 1]
     if len(y) and not ((y > lo) & (y < hi)).all():
         _fail("check_method_info", name, f"{int(np.count_nonzero((y <= lo) | (y >= hi)))} mobile particles start "
@@ -368,7 +366,7 @@ def check_method_reproducible(method, scene=None, steps: int = 20) -> None:
 
 def check_method_watch(method, scene=None) -> None:
     """The divergence watch (:meth:`refsim.Simulation.watch`) of the built simulation sees a mobile
-    particle put through a wall (beyond ``sim.info['y_bounds']``), one faster than ``speed_limit``
+    particle put through a wall (beyond ``sim.info.y_bounds``), one faster than ``speed_limit``
     and a non-finite one; each raises :class:`refsim.DivergenceError` and puts the state back."""
     from .simulation import DivergenceError
     m, name = _method(method)
@@ -386,7 +384,7 @@ def check_method_watch(method, scene=None) -> None:
     if len(wall_y) >= 2:
         y_wall = 0.5 * (wall_y[0] + wall_y[1])
     else:
-        lo, hi = sim.info.get("y_bounds", (sim.box.y_lo, sim.box.y_hi))
+        lo, hi = sim.y_bounds or (sim.box.y_lo, sim.box.y_hi)
         y_wall = (wall_y[0] if len(wall_y) else hi) + 0.1 * (hi - lo)
 
     def through_wall(st):
@@ -399,7 +397,7 @@ def check_method_watch(method, scene=None) -> None:
         st.x[i, 0] = np.nan
     for what, spoil, fix in (
             ("a particle put through the upper wall", through_wall,
-             "put Channel.y_bounds into sim.info['y_bounds'] (without it the watch uses the box, which the "
+             "give Channel.y_bounds to the RunInfo as y_bounds (without it the watch uses the box, which the "
              "walls' own rows fill)"),
             ("a particle at twice speed_limit", too_fast, "set sim.speed_limit (e.g. 5 sound speeds) in build"),
             ("a non-finite position", not_finite, "keep Simulation.watch_every > 0 (default 10)")):

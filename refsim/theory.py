@@ -14,7 +14,7 @@ __all__ = [
     "poiseuille_profile", "v_max", "v_average", "generalized_consistency",
     "power_law_intercept", "consistency_from_fit", "effective_viscosity",
     "einstein", "fit34", "suspension_density", "reynolds", "startup_profile",
-    "scale_pd", "scale_sph", "pd_viscosity_scale", "sound_speed", "t_star",
+    "scale_pd", "scale_sph", "pd_viscosity_scale", "sound_speed", "t_star", "t_star_at",
 ]
 
 
@@ -293,6 +293,13 @@ def t_star(m, a, f):
     """Period of small oscillations of one pair bond, eq. (26): t* = 2 pi sqrt(m a / (6 f))."""
     m, a, f = _positive("m", m), _positive("a", a), _positive("f", f)
     return _out(2 * np.pi * np.sqrt(m * a / (6 * f)))
+
+
+def t_star_at(n_particles: int) -> float:
+    """t* of (26) at N lattice sites with the m, a, f of (30) scaled by (21)-(22): 0.7695 sqrt(4e4 / N)
+    (the unit of a scene's ``dt_factor``)."""
+    p = scale_pd(0.3, 0.09, 0.3, 1.0, 40_000, n_particles)
+    return float(t_star(p["m"], p["a"], p["f"]))
 
 
 # --------------------------------------------------------------------------- exported correlations

@@ -33,7 +33,7 @@ import refsim
 import toys
 from refsim import checkpoint as C
 from refsim import cli, runner
-from refsim.plugins import get_method
+from refsim.registry import get_method
 from refsim.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -460,10 +460,10 @@ def test_a_third_party_plugin_resumes_bit_identically(tmp_path):
     sys.path.insert(0, str(plugin_dir))
     try:
         import refsim_dpd
-        from refsim import plugins
-        ours = not plugins.get_plugin_manager().is_registered(refsim_dpd)
+        from refsim import registry
+        ours = not registry.get_plugin_manager().is_registered(refsim_dpd)
         if ours:
-            plugins.register(refsim_dpd, name="refsim-dpd (checkpoint test)")
+            registry.register(refsim_dpd, name="refsim-dpd (checkpoint test)")
         try:
             kw = dict(method="dpd", n_particles=400, steps=80, seed=5)
             whole = refsim.run(**kw)
@@ -471,7 +471,7 @@ def test_a_third_party_plugin_resumes_bit_identically(tmp_path):
             assert_same(runner.resume(out), whole)
         finally:
             if ours:
-                plugins.unregister(refsim_dpd)
+                registry.unregister(refsim_dpd)
     finally:
         sys.path.remove(str(plugin_dir))
 
@@ -500,7 +500,7 @@ import os, signal, sys
 import numpy as np
 import refsim
 from refsim import runner
-from refsim.plugins import get_method
+from refsim.registry import get_method
 out, stage = sys.argv[1], sys.argv[2]
 sc = refsim.make_scene(method="pd", concentration=0.1, n_particles=1600, seed=3, steps=400)
 run = runner.start_run(get_method("pd"), sc)
@@ -544,10 +544,10 @@ def test_an_edited_equilibration_entry_is_detected_and_recomputed(tmp_path, monk
     monkeypatch.setenv("REFSIM_CACHE", str(tmp_path / "cache"))
     sc = refsim.make_scene(**{**SPH, "seed": 11})
     first = _build(sc)
-    assert first.info["parameters"]["eq_from_cache"] is False
-    entry = Path(first.info["parameters"]["eq_cache_file"])
+    assert first.info.parameters["eq_from_cache"] is False
+    entry = Path(first.info.parameters["eq_cache_file"])
     hit = _build(sc)
-    assert hit.info["parameters"]["eq_from_cache"] is True
+    assert hit.info.parameters["eq_from_cache"] is True
     np.testing.assert_array_equal(hit.state.x, first.state.x)
     with np.load(entry, allow_pickle=False) as z:
         edited = {k: z[k] for k in z.files}
@@ -555,11 +555,11 @@ def test_an_edited_equilibration_entry_is_detected_and_recomputed(tmp_path, monk
     edited["x"][10, 0] += 0.05                       # one position moved, the entry otherwise intact
     np.savez(entry, **edited)
     again = _build(sc)
-    assert again.info["parameters"]["eq_from_cache"] is False          # detected: recomputed
+    assert again.info.parameters["eq_from_cache"] is False          # detected: recomputed
     np.testing.assert_array_equal(again.state.x, first.state.x)
-    assert again.info["parameters"]["rho0"] == first.info["parameters"]["rho0"]
+    assert again.info.parameters["rho0"] == first.info.parameters["rho0"]
     assert eq.load_entry(entry, entry.stem, first.state.x.shape, first.bodies.n) is not None  # overwritten
-    assert _build(sc).info["parameters"]["eq_from_cache"] is True
+    assert _build(sc).info.parameters["eq_from_cache"] is True
 
 
 def test_a_cache_entry_is_trusted_only_when_verified(tmp_path):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import refsim
-from refsim import plugins, sweep as sw, theory
+from refsim import registry, sweep as sw, theory
 from refsim.cli import main
 from refsim.correlation import CorrelationError, OutOfRangeError
 from refsim_analytic.method import AnalyticMethod
@@ -48,9 +48,9 @@ def analytic_sweep(tmp_path_factory):
 @pytest.fixture
 def noisy(monkeypatch):
     monkeypatch.setenv("REFSIM_TEST_DELAY", "0")
-    plugins.register(NOISY, name="test-noisy")
+    registry.register(NOISY, name="test-noisy")
     yield "noisy"
-    plugins.unregister(NOISY)
+    registry.unregister(NOISY)
 
 
 # --------------------------------------------------------------------------- round trips
@@ -170,13 +170,13 @@ class _PLPlugin:
 
 def test_power_law_carrier_is_recorded(tmp_path, capsys):
     plugin = _PLPlugin()
-    plugins.register(plugin, name="test-plsusp")
+    registry.register(plugin, name="test-plsusp")
     try:
         out = _sweep(tmp_path / "s", methods="plsusp", concentrations=(0.0, 0.2), carrier="power-law",
                      behavior_index=0.7, consistency=0.5)
         corr = _export(capsys, out, tmp_path / "pl.json")
     finally:
-        plugins.unregister(plugin)
+        registry.unregister(plugin)
     assert corr.carrier["type"] == "power-law" and corr.carrier["behavior_index"] == 0.7
     assert corr.carrier["consistency"] == 0.5 and corr.carrier["consistency_used"] == [0.5]
     assert corr.k == pytest.approx(-2 / 0.2 ** 2)                      # mu_rel = 1: k c^3 cancels the 2c

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pytest
 
-from refsim import plugins, testing
+from refsim import registry, testing
 
 ROOT = Path(__file__).resolve().parents[1]
 GUIDE = ROOT / "docs" / "plugins.md"
@@ -111,7 +111,7 @@ def plugin_on_path(tmp_path):
         sys.path.remove(str(root))
         mod = sys.modules.get("refsim_wca")
         if mod is not None:
-            plugins.unregister(mod)
+            registry.unregister(mod)
         for name in [n for n in sys.modules if n == "refsim_wca" or n.startswith("refsim_wca.")]:
             del sys.modules[name]
 
@@ -137,7 +137,7 @@ def test_python_blocks_run(plugin_on_path):
             exec(compile(text, f"docs/plugins.md:{line}", "exec"), {"__name__": "__doc_block__"})
         except Exception as exc:  # noqa: BLE001
             pytest.fail(f"the python block at docs/plugins.md:{line} failed: {type(exc).__name__}: {exc}")
-    assert "wca" not in plugins.methods()              # the session block unregisters what it registered
+    assert "wca" not in registry.methods()              # the session block unregisters what it registered
 
 
 def test_the_guide_says_what_the_kit_says_about_a_short_range_force(plugin_on_path):
@@ -186,17 +186,20 @@ def test_excerpts_are_in_their_files(block):
 
 
 def test_the_runner_contract_table_matches_the_code():
-    """The sim.info table of section 3 lists exactly the keys the runner checks, relaxation_time
-    among them, and calls required what the runner requires."""
-    from refsim.runner import INFO_CONTRACT
+    """The RunInfo table of section 3 is the one the code generates (refsim.RunInfo.table()), and
+    calls required exactly the fields without a default."""
+    from dataclasses import MISSING, fields
+    from refsim import RunInfo
     text = GUIDE.read_text()
     section = text[text.index("## 3."):text.index("## 4.")]
-    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \|", section, flags=re.M)
-    table = {k: v.strip() for k, v in rows}
-    assert set(table) == set(INFO_CONTRACT)
-    for key, (when, *_rest) in INFO_CONTRACT.items():
-        assert (table[key] == "yes") == (when == "always"), key
-    assert table["relaxation_time"].startswith("recommended")
+    table = section[section.index("<!-- runinfo-table"):section.index("<!-- /runinfo-table -->")]
+    assert table.split("\n", 1)[1].strip() == RunInfo.table()
+    rows = dict(re.findall(r"^\| `(\w+)` \| ([^|]+) \|", table, flags=re.M))
+    assert set(rows) == {f.name for f in fields(RunInfo)}
+    for f in fields(RunInfo):
+        required = f.default is MISSING and f.default_factory is MISSING
+        assert (rows[f.name].strip() == "yes") == required, f.name
+    assert rows["relaxation_time"].startswith("recommended")
 
 
 # ------------------------------------------------------------------ packaged: pip and the shell block
@@ -246,15 +249,16 @@ def test_shell_block_installs_and_runs_the_plugin(tmp_path, tmp_cache):
     assert (tmp_path / "out" / "wca" / "run.png").read_bytes().startswith(b"\x89PNG")
 
 
-def test_the_contract_error_quoted_in_the_guide_is_the_real_one(plugin_on_path):
+def test_the_contract_error_quoted_in_the_guide_is_the_real_one(plugin_on_path, monkeypatch):
     import refsim_wca
-    from refsim import runner
+    import refsim_wca.method as wca_method
+    from refsim import RunInfo, runner
 
-    class NoMinTime(refsim_wca.WCAMethod):
-        def build(self, scene, rng):
-            sim = super().build(scene, rng)
-            del sim.info["min_time"]
-            return sim
+    def without_min_time(**fields):          # the guide's example: a build that leaves min_time out
+        fields.pop("min_time")
+        return RunInfo(**fields)
+    monkeypatch.setattr(wca_method, "RunInfo", without_min_time)
+    NoMinTime = refsim_wca.WCAMethod
 
     with pytest.raises(runner.MethodContractError) as e:
         runner.start_run(NoMinTime(), testing.method_scene(NoMinTime()))

@@ -2,7 +2,7 @@
 
 Two ways in, as a plugin author would use them:
 
-* in-process: ``refsim.plugins.register(refsim_dpd)`` (a notebook session), then the
+* in-process: ``refsim.registry.register(refsim_dpd)`` (a notebook session), then the
   verification kit and the physics of the DPD force;
 * packaged: ``pip install`` the folder and find it through its ``refsim`` entry point from
   a fresh process (``refsim methods``, the kit, ``refsim run --method dpd``).
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import refsim
-from refsim import plugins, testing
+from refsim import cli, registry, testing
 from refsim.box import Box
 from refsim.state import FLUID, WALL
 
@@ -38,17 +38,17 @@ def dpd():
     if str(PLUGIN_DIR) not in sys.path:
         sys.path.insert(0, str(PLUGIN_DIR))
     import refsim_dpd
-    ours = not plugins.get_plugin_manager().is_registered(refsim_dpd)  # maybe pip-installed already
-    plugins.register(refsim_dpd, name="refsim-dpd (test)")
+    ours = not registry.get_plugin_manager().is_registered(refsim_dpd)  # maybe pip-installed already
+    registry.register(refsim_dpd, name="refsim-dpd (test)")
     yield refsim_dpd
     if ours:
-        plugins.unregister(refsim_dpd)
+        registry.unregister(refsim_dpd)
 
 
 # ------------------------------------------------------------------ registration and the kit
 def test_registered_through_the_hooks(dpd):
-    assert plugins.methods()["dpd"][0] is dpd.DPDMethod
-    assert plugins.force_models()["dpd"][0] is dpd.DPDForce
+    assert registry.methods()["dpd"][0] is dpd.DPDMethod
+    assert registry.force_models()["dpd"][0] is dpd.DPDForce
     assert "dpd" in refsim.methods()
 
 
@@ -151,7 +151,7 @@ def test_resume_from_a_pickled_run_is_bit_identical(dpd):
     import pickle
     from refsim import runner
     sc = refsim.make_scene(method="dpd", n_particles=400, steps=80, seed=5)
-    method = plugins.get_method("dpd")
+    method = registry.get_method("dpd")
     whole = runner.run_simulation(method, sc)
     run = runner.start_run(method, sc)
     run.sim.run(35)
@@ -167,7 +167,7 @@ def test_build_holds_only_what_the_scene_needs(dpd):
     for key in ("channel_width", "channel_width_definition", "f_p", "density", "concentration", "n_proppant",
                 "default_max_time", "min_time", "sample_every", "profile_every", "y_bounds",
                 "overlap_tolerance", "parameters"):
-        assert key in sim.info, key
+        assert getattr(sim.info, key) is not None or key == "overlap_tolerance", key
     assert np.isfinite(sim.speed_limit)
 
 
@@ -190,6 +190,37 @@ def _can_build_offline() -> bool:
 NETWORK_HINTS = ("Could not find a version", "No matching distribution", "Failed to establish",
                  "Temporary failure in name resolution", "Network is unreachable", "ProxyError",
                  "connection", "Connection")
+
+
+def test_planned_benchmarked_and_labelled_with_no_core_line_naming_it(dpd, tmp_path, monkeypatch):
+    """The example plugin declares its label, colour and cost model exactly as the built-ins do:
+    `--rtol` plans it from its cost model, the benchmark times it (at c = 0, the only c it runs),
+    a sweep plot labels it, and no line of the core names it."""
+    from refsim import bench, plots
+    from refsim.cli import plot as cli_plot
+    from refsim.plan import plan_run
+    p = plan_run("dpd", 0.0, 0.05)
+    assert p.n_particles >= 400 and 0 < p.cpu_seconds < 600 and p.dt == dpd.method.DT
+    rc = cli.main(["run", "--method", "dpd", "--rtol", "0.5", "--particles", "400", "--quiet", "--no-plot",
+                   "--out", str(tmp_path / "planned")])
+    assert rc == 0 and (tmp_path / "planned" / "result.json").exists()
+    assert "dpd" in registry.particle_methods()
+    row = bench.throughput_case("dpd", 400, 0.0, seconds=0.2)
+    assert row["method"] == "dpd" and row["particle_steps_per_second"] > 0
+    drawn = []
+    monkeypatch.setattr(plots, "relative_viscosity", lambda panels, path, caption="": drawn.extend(panels))
+    sweep_dir = tmp_path / "sweep"
+    sweep_dir.mkdir()
+    (sweep_dir / "sweep.json").write_text("{}")
+    (sweep_dir / "summary.csv").write_text("method,concentration,n_particles,mu_rel,mu_rel_std\n"
+                                           "dpd,0.0,400,1.0,0.0\n")
+    assert cli_plot._plot_sweep(sweep_dir, summary_only=True) == 0
+    (label, _, _, _, _, colour), = drawn[0][1]
+    assert label.startswith("DPD, N = 400") and colour == "tab:purple"
+    core = Path(refsim.__file__).parent
+    named = [f"{f.relative_to(core)}:{k + 1}" for f in core.rglob("*.py")
+             for k, line in enumerate(f.read_text().splitlines()) if "dpd" in line.lower()]
+    assert not named, named
 
 
 @pytest.mark.slow
@@ -215,8 +246,8 @@ def test_pip_installed_plugin_found_through_its_entry_point(tmp_path):
     assert m.returncode == 0, m.stderr
     assert any(line.split()[0] == "dpd" and "plugin dpd (refsim_dpd)" in line for line in m.stdout.splitlines()), \
         m.stdout
-    kit = run("-c", "import refsim_dpd, pathlib; from refsim import plugins, testing\n"
-                    "cls, plugin = plugins.force_models()['dpd']\n"
+    kit = run("-c", "import refsim_dpd, pathlib; from refsim import registry, testing\n"
+                    "cls, plugin = registry.force_models()['dpd']\n"
                     "assert plugin == 'dpd', plugin\n"
                     f"assert pathlib.Path(refsim_dpd.__file__).is_relative_to({str(target)!r})\n"
                     "testing.check_force_model(cls.example()); print('kit passed')")

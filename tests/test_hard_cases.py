@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import refsim
-from refsim.plugins import get_method
+from refsim.registry import get_method
 from refsim.simulation import DivergenceError
 
 
@@ -32,8 +32,8 @@ def run_steps(sim, n):
     assert np.isfinite(sim.state.x).all() and np.isfinite(sim.state.v).all()
     if sim.bodies is not None and sim.bodies.n > 1:
         gap, _, _ = sim.bodies.min_gap(sim.box)
-        assert gap > -sim.info["overlap_tolerance"]
-    lo, hi = sim.info["y_bounds"]
+        assert gap > -sim.info.overlap_tolerance
+    lo, hi = sim.info.y_bounds
     y = sim.state.x[sim.state.mobile, 1]
     assert (y > lo).all() and (y < hi).all()
 
@@ -54,9 +54,9 @@ def test_dense_nearly_touching_is_stable(method):
 def test_disks_nearly_touching_and_touching_a_wall(method):
     n = 1600
     sc, sim = build(method=method, n_particles=n, seed=0, steps=1)
-    w = sim.info["channel_width"]
+    w = sim.info.channel_width
     R = 0.05 * w
-    a = sim.info["parameters"].get("a")
+    a = sim.info.parameters.get("a")
     cent = pair_touching(w, R, a) + [(0.7 * w, R + 0.05 * a)]      # third disk touches the bottom wall
     sc, sim = build(method=method, n_particles=n, seed=0, steps=1, proppant=cent)
     run_steps(sim, 150)
@@ -70,7 +70,7 @@ def test_disk_inside_a_wall_rejected(method):
 
 def test_high_reynolds_pd_stable():
     sc, sim = build(method="pd", n_particles=1600, seed=0, steps=1)
-    g0 = sim.info["parameters"]["g0"]
+    g0 = sim.info.parameters["g0"]
     sc, sim = build(method="pd", n_particles=1600, seed=0, steps=1, body_force=10 * g0)
     run_steps(sim, 300)
 
@@ -129,7 +129,7 @@ def test_sph_density_out_of_band_is_caught():
     sc, sim = build(method="sph", n_particles=400, seed=0, steps=1)
     sim.run(10)
     fl = sim.state.kind == 0
-    w = sim.info["channel_width"]
+    w = sim.info.channel_width
     sim.state.x[fl, 0] *= 0.5           # all fluid into the left half of the channel
     sim.needs_forces = True
     sim.compute_forces()

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from refsim import plugins, testing
+from refsim import registry, testing
 from refsim.forces import SplineForce, spline_forces_plain
 
-FORCE_MODELS = sorted(plugins.force_models().items())
-INTEGRATORS = sorted(plugins.integrators().items())
+FORCE_MODELS = sorted(registry.force_models().items())
+INTEGRATORS = sorted(registry.integrators().items())
 
 
 @pytest.mark.property

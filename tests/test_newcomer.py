@@ -22,14 +22,14 @@ import pytest
 
 import refsim
 import toys
-from refsim import cli, plugins, runner, testing
+from refsim import cli, registry, runner, testing
 from refsim.forces import SplineForce
 from refsim.simulation import DivergenceError
 from refsim.state import FLUID
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
-METHODS = sorted(plugins.methods())
+METHODS = sorted(registry.methods())
 
 
 # --------------------------------------------------------------------------- a small method of core pieces
@@ -106,11 +106,11 @@ def test_without_y_bounds_the_run_would_not_see_a_particle_through_a_wall():
     sim = m.build(toy_scene(), np.random.default_rng(0))
     sim.watch()
     fl = np.nonzero(sim.state.kind == FLUID)[0][0]
-    lo, hi = sim.info["y_bounds"]
+    lo, hi = sim.info.y_bounds
     sim.state.x[fl, 1] = lo - 0.5 * (lo - sim.box.y_lo)           # inside the lower wall rows
     with pytest.raises(DivergenceError, match="wall"):
         sim.watch()
-    del sim.info["y_bounds"]
+    sim.y_bounds = None                                             # the watch without the band
     sim.state.x[fl, 1] = lo - 0.5 * (lo - sim.box.y_lo)
     sim.watch()                                                     # unseen: hence the contract
 
@@ -119,21 +119,21 @@ def test_cli_names_the_missing_key_in_one_line_and_exits_1(tmp_path, capsys):
     from types import SimpleNamespace
     broken = toy(drop=["min_time"])
     plug = SimpleNamespace(refsim_register_methods=refsim.hookimpl(lambda: [type(broken)]))
-    plugins.register(plug, name="broken-toy")
+    registry.register(plug, name="broken-toy")
     try:
         rc = cli.main(["run", "--method", "toy-newcomer", "--particles", "400", "--steps", "50", "--quiet",
                        "--out", str(tmp_path / "o")])
     finally:
-        plugins.unregister(plug)
+        registry.unregister(plug)
     err = capsys.readouterr().err
     assert rc == 1 and err.count("\n") == 1
-    assert err.startswith("refsim: error: method 'toy-newcomer' broke the runner's contract: sim.info lacks 'min_time'")
+    assert err.startswith("refsim: error: method 'toy-newcomer' broke the runner's contract: RunInfo lacks 'min_time'")
     assert not (tmp_path / "o" / "result.json").exists()
 
 
 def test_contract_errors_survive_a_process_pool():
     import pickle
-    e = runner.MethodContractError("m", "min_time", "sim.info lacks 'min_time'", "the transient")
+    e = runner.MethodContractError("m", "min_time", "RunInfo lacks 'min_time'", "the transient")
     back = pickle.loads(pickle.dumps(e))
     assert str(back) == str(e) and back.key == "min_time" and back.method == "m"
 
@@ -213,7 +213,7 @@ def test_method_checks_catch_what_they_are_for():
     class Blind(Toy):
         def build(self, scene, rng):
             sim = super().build(scene, rng)
-            sim.info["y_bounds"] = (-1e9, 1e9)     # well-formed, but not where the walls are
+            sim.y_bounds = (-1e9, 1e9)          # well-formed, but not where the walls are
             return sim
 
     with pytest.raises(testing.KitFailure, match="check_method_watch.*through the upper wall"):
@@ -289,7 +289,7 @@ def _lines(res_or_run):
 def test_progress_at_a_steady_stop_says_steady_not_a_percentage():
     """The issue: a run that stopped at steady state ended at "79.4 %" of the max-time cap."""
     stream = io.StringIO()
-    show = cli._progress_printer(stream, every=0.0, tty=False)
+    show = cli.common._progress_printer(stream, every=0.0, tty=False)
     texts = []
     res = toy().run(toy_scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0),
                     progress=lambda run: (texts.append(run.progress_text()), show(run)))
@@ -335,7 +335,7 @@ def test_progress_off_a_terminal_is_a_line_per_ten_seconds(monkeypatch):
     clock = iter([0.0, 5.0, 9.9, 10.5, 15.0, 21.0, 22.0])
     monkeypatch.setattr(time_mod, "monotonic", lambda: next(clock))
     stream = io.StringIO()
-    show = cli._progress_printer(stream, every=10.0, tty=False)
+    show = cli.common._progress_printer(stream, every=10.0, tty=False)
     for _ in range(6):
         show(Stub())
     assert len(_lines(stream)) == 3                  # at 0, 10.5 and 21
@@ -350,7 +350,7 @@ def test_a_broken_progress_stream_does_not_stop_the_run():
         def write(self, s):
             raise BrokenPipeError
 
-    show = cli._progress_printer(Broken(), every=0.0, tty=False)
+    show = cli.common._progress_printer(Broken(), every=0.0, tty=False)
     res = toy().run(toy_scene(steps=60), progress=show)
     assert res.steps == 60
 

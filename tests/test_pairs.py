@@ -124,7 +124,7 @@ def test_pair_separations_stay_exact_when_a_disk_crosses_the_periodic_edge(metho
     of the pair list stays exact while a disk's members cross x = 0 (regression: members were
     placed unwrapped and jumped by lx when their body wrapped)."""
     import refsim
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     sc = refsim.make_scene(method=method, n_particles=1600, concentration=0.2, seed=3, steps=1)
     sim = get_method(method).build(sc, np.random.default_rng(3))
     b, st, box = sim.bodies, sim.state, sim.box

@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 import refsim
 from refsim.box import Box
 from refsim.forces import spline_forces_plain
-from refsim.plugins import get_method, thermostats
+from refsim.registry import get_method, thermostats
 from refsim.rigid import RigidBodies, disk_members
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
@@ -44,7 +44,7 @@ def abs_momentum(sim):
 
 def spin_bodies(sim, rng):
     """Give the bodies random translational and angular velocities (thermal-sized)."""
-    b, p = sim.bodies, sim.info["parameters"]
+    b, p = sim.bodies, sim.info.parameters
     if b is None:
         return
     b.vel[:] = rng.normal(0, 0.3 * p["v0"], b.vel.shape)
@@ -73,33 +73,33 @@ def test_parameters_at_reference_and_scaling():
 
 def test_build_info_and_body_force_renormalisation():
     sim = build(concentration=0.15, n_particles=2500, seed=2)
-    info, p = sim.info, sim.info["parameters"]
+    info, p = sim.info, sim.info.parameters
     for key in ("channel_width", "channel_width_definition", "f_p", "density", "concentration", "n_proppant",
                 "default_max_time", "min_time", "sample_every", "profile_every", "y_bounds", "overlap_tolerance"):
-        assert key in info
-    assert info["n_proppant"] == sim.bodies.n > 0 and abs(info["concentration"] - 0.15) < 0.02
-    assert sim.gravity * info["density"] == pytest.approx(info["f_p"])           # rho_s g = rho_f g0
-    assert info["f_p"] == pytest.approx(p["rho_f"] * p["g0"])
-    assert info["density"] > p["rho_f"] and sim.thermostat is not None
-    assert info["min_time"] >= 3 * info["relaxation_time"] and sim.speed_limit == pytest.approx(5 * p["v_s"])
+        assert getattr(info, key) is not None, key
+    assert info.n_proppant == sim.bodies.n > 0 and abs(info.concentration - 0.15) < 0.02
+    assert sim.body_force * info.density == pytest.approx(info.f_p)           # rho_s g = rho_f g0
+    assert info.f_p == pytest.approx(p["rho_f"] * p["g0"])
+    assert info.density > p["rho_f"] and sim.thermostat is not None
+    assert info.min_time >= 3 * info.relaxation_time and sim.speed_limit == pytest.approx(5 * p["v_s"])
     assert build(n_particles=900).bodies is None                                  # c = 0: no rigid bodies
-    assert build(n_particles=900, body_force=1e-3).gravity == 1e-3
+    assert build(n_particles=900, body_force=1e-3).body_force == 1e-3
 
 
 def test_initial_state_profile_and_thermal_momentum():
     sim = build(n_particles=900, seed=3)
-    s, p, w = sim.state, sim.info["parameters"], sim.info["channel_width"]
+    s, p, w = sim.state, sim.info.parameters, sim.info.channel_width
     fl = s.kind == FLUID
     stream = p["v_max_init"] * (1 - (2 * s.x[fl, 1] / w - 1) ** 2)
     therm = s.v[fl] - np.column_stack([stream, 0 * stream])
     assert np.abs(therm.sum(axis=0)).max() < 1e-12 * np.abs(therm).sum()        # only the stream carries momentum
-    assert p["v_max_init"] == pytest.approx(sim.info["f_p"] * w * w / (8 * p["mu"]))
+    assert p["v_max_init"] == pytest.approx(sim.info.f_p * w * w / (8 * p["mu"]))
     rest = build(n_particles=900, init="rest")
     assert np.abs(rest.momentum()).max() < 1e-12 * abs_momentum(rest)
     susp = build(n_particles=2500, concentration=0.2, init="suspension")
-    assert susp.info["parameters"]["v_max_init"] == pytest.approx(
-        P.pd_parameters(2500).g0 * susp.info["parameters"]["rho_f"] * w * w / (8 * P.mu_pd(2500))
-        / refsim.theory.fit34(susp.info["concentration"]))
+    assert susp.info.parameters["v_max_init"] == pytest.approx(
+        P.pd_parameters(2500).g0 * susp.info.parameters["rho_f"] * w * w / (8 * P.mu_pd(2500))
+        / refsim.theory.fit34(susp.info.concentration))
 
 
 def test_thermal_velocities_have_speed_v0_and_no_momentum():
@@ -133,8 +133,8 @@ def test_fast_force_equals_plain_loop(periodic, chunk, monkeypatch):
         sim = build(n_particles=144, seed=4)
     sim.run(30)   # leave the lattice: disordered, a few pairs across the periodic boundary
     sim.compute_forces()
-    s, p = sim.state, sim.info["parameters"]
-    ref = spline_forces_plain(s.x, p["a"], p["f"], p["a_cut"], sim.box) + s.m[:, None] * [sim.gravity, 0.0]
+    s, p = sim.state, sim.info.parameters
+    ref = spline_forces_plain(s.x, p["a"], p["f"], p["a_cut"], sim.box) + s.m[:, None] * [sim.body_force, 0.0]
     mob = s.mobile  # wall-wall pairs are never listed: compare the particles that move
     err = np.abs(s.f[mob] - ref[mob]).max()
     assert err <= 1e-12 * np.abs(ref[mob]).max()
@@ -207,7 +207,7 @@ def isolated_cluster(rng, with_disk=True):
     if bodies is not None:
         bodies.place(state, box)
     sim = Simulation(state, box, pd_forces(p, with_disk, walls=False), LeapFrog(p.dt), bodies=bodies,
-                     skin=p.skin, info={"parameters": p.as_dict()})
+                     skin=p.skin)
     return sim, p
 
 
@@ -269,10 +269,10 @@ def test_thermostat_registered_and_example():
 def test_thermostat_reaches_target_and_keeps_layer_momenta(seed, tau_steps, dof):
     rng = np.random.default_rng(seed)
     sim = build(n_particles=900, seed=seed % 1000)
-    s, p = sim.state, sim.info["parameters"]
+    s, p = sim.state, sim.info.parameters
     s.v[s.kind == FLUID] *= rng.uniform(0.3, 3.0)                   # too hot or too cold
     dt = sim.dt
-    th = StripeBerendsen(p["kT"], p["stripe"], p["a_cut"], 0.0, sim.info["channel_width"], dt=dt,
+    th = StripeBerendsen(p["kT"], p["stripe"], p["a_cut"], 0.0, sim.info.channel_width, dt=dt,
                          tau=None if tau_steps is None else tau_steps * dt, dof_correction=dof)
     sel = th._stripe(sim)
     k, u0 = stream_velocity(s.x[sel, 1], s.v[sel], s.m[sel], 0.0, p["a_cut"], th.n_layers)
@@ -290,7 +290,7 @@ def test_thermostat_reaches_target_and_keeps_layer_momenta(seed, tau_steps, dof)
 def fluid_temperature_profile(sim, n_layers=10, sub=5):
     """Thermal kinetic energy per fluid particle in ``n_layers`` layers across the channel
     (stream velocity from ``n_layers * sub`` finer layers so the shear does not count as heat)."""
-    s, w = sim.state, sim.info["channel_width"]
+    s, w = sim.state, sim.info.channel_width
     fl = s.kind == FLUID
     k, u = stream_velocity(s.x[fl, 1], s.v[fl], s.m[fl], 0.0, w / (n_layers * sub), n_layers * sub)
     dv = s.v[fl] - u[k]
@@ -308,7 +308,7 @@ def test_thermostat_holds_temperature_in_sheared_channel():
     without the thermostat the fluid stays at 0.6-0.84 kT over this window (viscous heating alone
     adds ~0.4 % of kT per time unit), so the test fails if the stripe does not act."""
     sim = build(n_particles=2500, seed=7)
-    p, th = sim.info["parameters"], sim.thermostat
+    p, th = sim.info.parameters, sim.thermostat
     sim.run(3000)                                                    # warm-up, ~ 0.3 relaxation times
     prof = []
     for _ in range(40):
@@ -329,7 +329,7 @@ def test_proppant_never_crosses_wall_or_overlaps():
     pressure presses them; members come to 0.88 a), members stay >= 1.2 a0 inside the channel."""
     from refsim_pd.method import OVERLAP_TOLERANCE
     sim = build(n_particles=2500, concentration=0.3, seed=8)
-    b, p, w = sim.bodies, sim.info["parameters"], sim.info["channel_width"]
+    b, p, w = sim.bodies, sim.info.parameters, sim.info.channel_width
     k_outer = int(round(2 * np.pi * (b.radius[0] - 0.5 * p["a"]) / p["a"]))
     ring = (b.radius[0] - 0.5 * p["a"]) * np.cos(np.pi / k_outer)     # inscribed radius of the outer ring
     seen = {"gap": np.inf, "inside": np.inf, "y": (np.inf, -np.inf)}
@@ -394,15 +394,15 @@ def test_disk_exclusion_removes_the_displaced_fluid_exactly():
     left the bulk of c = 0.15, N = 1600 1.4-2.1 % too dilute and mu_rel at 0.5-0.6 of Einstein's excess."""
     import math
     import refsim
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     from refsim_pd import method as M, params as PP
     for seed in (1, 2):
         sim = get_method("pd").build(refsim.make_scene(method="pd", n_particles=1600, concentration=0.15,
                                                        seed=seed), np.random.default_rng(seed))
         p = PP.pd_parameters(1600)
-        info = sim.info["parameters"]
+        info = sim.info.parameters
         r_ex = info["R"] - M.DISPLACED_GAP_OVER_A * p.a
-        n_p = sim.info["n_proppant"]
+        n_p = sim.info.n_proppant
         assert info["n_fluid"] == 1600 - round(n_p * math.pi * r_ex ** 2 / p.a0 ** 2)
 
 
@@ -424,7 +424,7 @@ def test_relative_viscosity_at_c010_exceeds_one():
             for _ in range(90):
                 sim.run(100)
                 v.append(sim.com_velocity()[0])
-            w, f_p = sim.info["channel_width"], sim.info["f_p"]
+            w, f_p = sim.info.channel_width, sim.info.f_p
             vals.append(f_p * w * w / (12 * np.mean(v)))
         mus[c] = np.array(vals)
     rel = mus[0.1].mean() / mus[0.0].mean()

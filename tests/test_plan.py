@@ -17,9 +17,12 @@ CSV = Path(__file__).resolve().parents[1] / "docs" / "images" / "work_precision.
 
 
 def test_table_is_the_measured_csv():
-    """The stored cost model is exactly what the committed work-precision data give."""
-    assert P.MEASURED, "plan.MEASURED is empty"
-    assert P.table_from_csv(CSV) == P.MEASURED
+    """The built-ins' cost models hold exactly what the committed work-precision data give."""
+    table = P.table_from_csv(CSV)
+    assert table
+    for (method, c), rows in table.items():
+        assert P.model_of(method).measured[c] == rows, (method, c)
+    assert {(m, c) for m in ("pd", "sph") for c in P.model_of(m).measured} == set(table)
 
 
 @settings(max_examples=40)
@@ -66,7 +69,7 @@ def test_run_is_longer_than_start_and_window():
 @pytest.mark.parametrize("method,n", [("pd", 1600), ("pd", 10000), ("sph", 900), ("sph", 2500)])
 def test_planned_dt_is_the_dt_the_method_builds(method, n):
     """dt scaled by (26) from the measured N equals the step the method picks at this N."""
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     p = P.plan_run(method, 0.0 if method == "pd" else 0.15, 0.05, n_particles=n, max_cpu_seconds=1e12)
     sc = refsim.make_scene(method=method, concentration=0.0, n_particles=n, until_steady=True)
     if method == "pd":

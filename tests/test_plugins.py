@@ -4,12 +4,12 @@ import types
 import pytest
 
 import refsim
-from refsim import cli, plugins
+from refsim import cli, registry
 from refsim.interfaces import Method
 
 
 def test_builtin_methods_listed(capsys):
-    table = plugins.methods()
+    table = registry.methods()
     assert {"pd", "sph", "analytic"} <= set(table)
     assert cli.main(["methods"]) == 0
     out = capsys.readouterr().out
@@ -31,31 +31,31 @@ def _plugin(name):
 
 def test_plugin_registered_from_a_test_shows_up(capsys):
     mod, cls = _plugin("dummy-test")
-    plugins.register(mod, name="my_test_plugin")
+    registry.register(mod, name="my_test_plugin")
     try:
-        assert plugins.methods()["dummy-test"] == (cls, "my_test_plugin")
+        assert registry.methods()["dummy-test"] == (cls, "my_test_plugin")
         cli.main(["methods"])
         out = capsys.readouterr().out
         assert any(l.split()[0] == "dummy-test" and "my_test_plugin" in l for l in out.splitlines())
-        assert plugins.get_method("dummy-test").__class__ is cls
+        assert registry.get_method("dummy-test").__class__ is cls
     finally:
-        plugins.unregister(mod)
-    assert "dummy-test" not in plugins.methods()
+        registry.unregister(mod)
+    assert "dummy-test" not in registry.methods()
 
 
 def test_duplicate_name_fails_loudly():
     mod, _ = _plugin("pd")
-    plugins.register(mod, name="impostor")
+    registry.register(mod, name="impostor")
     try:
-        with pytest.raises(plugins.PluginError, match="registered twice"):
-            plugins.methods()
+        with pytest.raises(registry.PluginError, match="registered twice"):
+            registry.methods()
     finally:
-        plugins.unregister(mod)
+        registry.unregister(mod)
 
 
 def test_unknown_method_lists_the_names():
     with pytest.raises(refsim.SceneError, match="one of analytic, .*pd, .*sph"):
-        plugins.get_method("lbm")
+        registry.get_method("lbm")
 
 
 def test_every_hook_is_documented():

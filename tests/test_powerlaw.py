@@ -12,7 +12,7 @@ import refsim_sph.params as P
 from refsim import theory
 from refsim.analysis import fit_power_law
 from refsim.cli import main
-from refsim.plugins import get_method
+from refsim.registry import get_method
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID
 from refsim_sph.method import make_forces

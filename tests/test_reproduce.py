@@ -5,7 +5,7 @@ import csv
 
 import pytest
 
-from refsim import plugins, reproduce, theory
+from refsim import registry, reproduce, theory
 from refsim.cli import main
 
 from test_sweep import NOISY
@@ -50,13 +50,13 @@ def test_fig6_quick_with_the_analytic_method(tmp_path, tiny, capsys):
 
 def test_fig4_fig5_fig7_with_a_noisy_method(tmp_path, tiny, capsys):
     tiny["methods"] = ["noisy", "analytic"]
-    plugins.register(NOISY, name="test-noisy")
+    registry.register(NOISY, name="test-noisy")
     try:
         for fig in ("fig4", "fig5", "fig7"):
             assert main(["reproduce", fig, "--workers", "2", "--out", str(tmp_path)]) == 0
             assert (tmp_path / f"{fig}.png").read_bytes()[:8] == PNG
     finally:
-        plugins.unregister(NOISY)
+        registry.unregister(NOISY)
     err = capsys.readouterr().err
     assert err.count("16 runs, 16 already done, 0 to run") == 2      # fig5 and fig7 reuse fig4's sweep
     f4 = read_csv(tmp_path / "fig4.csv")
@@ -74,11 +74,11 @@ def test_fig4_fig5_fig7_with_a_noisy_method(tmp_path, tiny, capsys):
 
 def test_failed_runs_still_give_a_figure_and_exit_3(tmp_path, tiny, capsys):
     tiny.update(methods=["noisy"], concentrations=[0.0, 0.1, 0.25])   # noisy diverges at c = 0.25
-    plugins.register(NOISY, name="test-noisy")
+    registry.register(NOISY, name="test-noisy")
     try:
         assert main(["reproduce", "fig6", "--workers", "2", "--out", str(tmp_path)]) == 3
     finally:
-        plugins.unregister(NOISY)
+        registry.unregister(NOISY)
     assert "2 of 6 runs failed" in capsys.readouterr().err
     assert (tmp_path / "fig6.png").read_bytes()[:8] == PNG
     assert [r["runs"] for r in read_csv(tmp_path / "fig6.csv")] == ["2", "2", "0"]

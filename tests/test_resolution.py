@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from refsim import plugins, reproduce, theory
+from refsim import registry, reproduce, theory
 from refsim.analysis import fit_resolution
 from refsim.cli import main
 from refsim.hookspecs import hookimpl
@@ -85,7 +85,7 @@ def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_
                         {**reproduce.PRESETS["resolution"], "methods": ["coarse"],
                          "resolution_particles": {"coarse": [1600, 3600, 6400, 10000]}})
     plugin = _Coarse()
-    plugins.register(plugin, name="test-coarse")
+    registry.register(plugin, name="test-coarse")
     try:
         assert main(["reproduce", "fig7", "--resolution", "--workers", "1", "--out", str(tmp_path)]) == 0
         assert sorted(p.name for p in tmp_path.glob("coarse_N*")) == [f"coarse_N{n}" for n in (10000, 1600, 3600, 6400)]
@@ -109,7 +109,7 @@ def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_
         assert CALLS["n"] == n
         assert list(csv.DictReader(open(tmp_path / "fig7_resolution.csv"))) == rows
     finally:
-        plugins.unregister(plugin)
+        registry.unregister(plugin)
 
 
 def test_resolution_preset_is_only_fig7_and_existing_only_with_it(tmp_path, capsys):

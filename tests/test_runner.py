@@ -83,10 +83,10 @@ def test_proppant_overlap_caught():
 
 
 def test_diverging_run_from_cli_is_one_line(tmp_path, capsys, monkeypatch):
-    from refsim import cli, plugins
+    from refsim import cli, registry
     import types
     mod = types.SimpleNamespace(refsim_register_methods=refsim.hookimpl(lambda: [Toy]))
-    plugins.register(mod, name="toy-plugin")
+    registry.register(mod, name="toy-plugin")
     try:
         orig = Toy.build
 
@@ -101,17 +101,13 @@ def test_diverging_run_from_cli_is_one_line(tmp_path, capsys, monkeypatch):
         assert rc == 3 and "diverged at step" in err and "likely cause" in err
         assert not (tmp_path / "o" / "result.json").exists()
     finally:
-        plugins.unregister(mod)
+        registry.unregister(mod)
 
 
 class ToyRelax(Toy):
     """Toy with a declared slowest relaxation time (the method's ``relaxation_time``)."""
     name = "toy"
-
-    def build(self, scene, rng):
-        sim = super().build(scene, rng)
-        sim.info["relaxation_time"] = 3.0
-        return sim
+    info_extra = {"relaxation_time": 3.0}
 
 
 def test_steady_window_starts_after_min_time_and_spans_two_relaxation_times():

@@ -104,19 +104,19 @@ def test_uniform_lattice_density_equals_rho0_everywhere_including_next_to_walls(
     sph = sim.forces[0]
     sim.compute_forces()
     fl = sim.state.kind == FLUID
-    rho = sph.rho[fl] / sim.info["parameters"]["rho_nominal"]
+    rho = sph.rho[fl] / sim.info.parameters["rho_nominal"]
     np.testing.assert_allclose(rho, lattice_density(2.5), rtol=1e-12)
     assert abs(rho.mean() - 1) < 5e-4
     # and rho0 was solved for the run's mean pressure p_run (0), the same rule as after equilibration
     K = sph.bulk_modulus()
-    assert abs(sph.fluid_pressure(sim.state) - sim.info["parameters"]["p_run"]) < 1e-12 * K
+    assert abs(sph.fluid_pressure(sim.state) - sim.info.parameters["p_run"]) < 1e-12 * K
     # wall pressure extrapolated from the fluid: the same pressure (uniform lattice)
     np.testing.assert_allclose(sph.p[sim.state.kind == WALL], sph.p[fl][0], rtol=0, atol=1e-12 * K)
     # at rest on the uniform lattice the SPH forces balance on every fluid particle: only the body
     # force m g remains (to 1e-12 of the pressure-force scale m p / (rho^2 a))
-    par = sim.info["parameters"]
+    par = sim.info.parameters
     scale = par["m"] * par["m"] * K / par["a"] ** 3
-    f = sim.state.f[fl] - [par["m"] * sim.gravity, 0.0]
+    f = sim.state.f[fl] - [par["m"] * sim.body_force, 0.0]
     assert np.abs(f).max() <= 1e-12 * scale
 
 
@@ -259,11 +259,11 @@ def test_c0_builds_only_what_it_needs_and_reports_info():
     for k in ("channel_width", "channel_width_definition", "f_p", "density", "concentration", "n_proppant",
               "default_max_time", "min_time", "sample_every", "profile_every", "y_bounds", "overlap_tolerance",
               "parameters"):
-        assert k in info
-    par = info["parameters"]
+        assert getattr(info, k) is not None, k
+    par = info.parameters
     assert not any(k.startswith("eq_") for k in par)           # no equilibration at c = 0
-    assert info["min_time"] == pytest.approx(0.25 * par["viscous_time"])     # exact start at c = 0
-    assert info["default_max_time"] == pytest.approx(info["min_time"] + 3 * par["viscous_time"])
+    assert info.min_time == pytest.approx(0.25 * par["viscous_time"])     # exact start at c = 0
+    assert info.default_max_time == pytest.approx(info.min_time + 3 * par["viscous_time"])
     tau = par["viscous_time"]
     from refsim.theory import einstein, fit34
     # min_time = tau_s ln(A0 / (rtol / 4)): tau_s bounded by Einstein (1), A0 by fit (34) - 1 from (9)
@@ -292,7 +292,7 @@ def short_equilibration(tmp_cache, monkeypatch):
 def test_start_profiles(init, short_equilibration):
     c = 0.1
     sim = SPHMethod().build(scene(n_particles=1600, concentration=c, init=init, seed=2), np.random.default_rng(2))
-    par, w = sim.info["parameters"], sim.info["channel_width"]
+    par, w = sim.info.parameters, sim.info.channel_width
     vm0 = par["g0"] * w * w / (8 * par["nu"])
     expect = {"poiseuille": vm0, "suspension": vm0 / theory.fit34(c), "rest": 0.0}[init]
     assert par["v_max_start"] == pytest.approx(expect)
@@ -379,7 +379,7 @@ def test_equilibration_is_cached_atomically_and_keyed(short_equilibration, monke
     s1 = SPHMethod().build(sc, np.random.default_rng(7))
     s2 = SPHMethod().build(sc, np.random.default_rng(7))
     assert len(calls) == 1
-    assert s2.info["parameters"]["eq_from_cache"] and not s1.info["parameters"]["eq_from_cache"]
+    assert s2.info.parameters["eq_from_cache"] and not s1.info.parameters["eq_from_cache"]
     np.testing.assert_array_equal(s1.state.x, s2.state.x)
     np.testing.assert_array_equal(s1.state.v, s2.state.v)           # same rng stream either way
     assert s1.forces[0].rho0 == s2.forces[0].rho0
@@ -432,7 +432,7 @@ def test_startup_from_rest_follows_the_series_solution():
     t0 = time.process_time()
     sc = scene(n_particles=400, init="rest", n_layers=10)
     sim = SPHMethod().build(sc, np.random.default_rng(0))
-    par, w = sim.info["parameters"], sim.info["channel_width"]
+    par, w = sim.info.parameters, sim.info.channel_width
     tau = par["viscous_time"]
     from refsim.observers import VelocityProfile
     prof = VelocityProfile(w, 10)

@@ -13,7 +13,7 @@ import pytest
 
 import refsim
 import refsim_sph.params as P
-from refsim.plugins import get_method
+from refsim.registry import get_method
 from refsim.simulation import DivergenceError
 from refsim.state import FLUID, PROPPANT
 
@@ -103,7 +103,7 @@ def test_local_rates_are_the_linearised_forces(tmp_path, monkeypatch):
     sim.compute_forces()
     gamma, _ = sph.local_rates(st, pairs, pairs.select(0, st.kind, sph.kinds))
     _, omega2 = spline.local_rates(st, pairs, pairs.select(1, st.kind, spline.kinds))
-    close = pairs.r2 < sim.info["parameters"]["a"] ** 2
+    close = pairs.r2 < sim.info.parameters["a"] ** 2
     ki, kj = st.kind[pairs.i], st.kind[pairs.j]
     touching = np.unique(np.concatenate([pairs.i[close & (ki == FLUID) & (kj == PROPPANT)],
                                          pairs.j[close & (kj == FLUID) & (ki == PROPPANT)]]))
@@ -115,7 +115,7 @@ def test_local_rates_are_the_linearised_forces(tmp_path, monkeypatch):
             num = _numerical(sim, i, "v", d, 1e-4)
             assert gamma[i, d] == pytest.approx(num, rel=1e-5)
     # stiffness: the spline force alone
-    a = sim.info["parameters"]["a"]
+    a = sim.info.parameters["a"]
     for i in touching[:4]:
         for d in (0, 1):
             num = _numerical(sim, i, "x", d, 1e-6 * a, model=1)

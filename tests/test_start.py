@@ -4,7 +4,7 @@ import math
 import pytest
 
 import refsim
-from refsim.plugins import get_method
+from refsim.registry import get_method
 from refsim.cli import main
 
 

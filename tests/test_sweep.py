@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import refsim
-from refsim import hookimpl, plugins, sweep as sw, theory
+from refsim import analysis, hookimpl, registry, sweep as sw, theory
 from refsim.cli import main
 from refsim.simulation import DivergenceError
 from refsim_analytic.method import AnalyticMethod
@@ -56,9 +56,9 @@ NOISY = _NoisyPlugin()
 
 @pytest.fixture
 def noisy():
-    plugins.register(NOISY, name="test-noisy")
+    registry.register(NOISY, name="test-noisy")
     yield "noisy"
-    plugins.unregister(NOISY)
+    registry.unregister(NOISY)
 
 
 def read_csv(path):
@@ -119,7 +119,7 @@ def test_weighted_fit_recovers_k_and_propagates_reference_error():
             out.append({"concentration": c, "c_placed": c, "mu_rel": r, "mu_eff": r, "mu_eff_std": 0.02 * r * 2,
                         "runs": 4})
         return out
-    a, b = sw.fit_cubic(rows(0.001)), sw.fit_cubic(rows(0.05))
+    a, b = analysis.fit_cubic(rows(0.001)), analysis.fit_cubic(rows(0.05))
     assert a["weighted"] and abs(a["k"] - 20) < 1e-9 and a["chi2_dof"] < 1e-12
     assert b["k_err"] > a["k_err"] > 0
 
@@ -171,8 +171,8 @@ def _driver(tmp_path):
     drive = tmp_path / "drive.py"
     drive.write_text("import sys\n"
                      f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
-                     "import refsim.plugins, test_sweep\n"
-                     "refsim.plugins.register(test_sweep.NOISY, name='test-noisy')\n"
+                     "import refsim.registry, test_sweep\n"
+                     "refsim.registry.register(test_sweep.NOISY, name='test-noisy')\n"
                      "from refsim.cli import main\n"
                      "sys.exit(main(sys.argv[1:]))\n")
     return drive
@@ -189,7 +189,7 @@ def _pd_ready():
 def test_a_run_with_a_checkpoint_continues_from_it(tmp_path):
     if not _pd_ready():
         pytest.skip("pd is not runnable yet")
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     from refsim.runner import start_run
     kw = dict(method="pd", concentration=0.1, n_particles=1600, seed=3, body_force=None, steps=80)
     whole = sw.run_one(kw, str(tmp_path / "whole"))
@@ -241,9 +241,9 @@ def test_sweep_killed_at_random_moments_resumes_to_the_same_numbers(tmp_path, me
     assert kills >= 1
     final = subprocess.run(cmd + ["sweep", *common, "--out", str(out)], env=env, capture_output=True)
     assert final.returncode == 0, final.stderr.decode()
-    plan = sw.read_plan(out)
+    plan = sw.read_sweep(out)
     keys = sorted(sw.run_key(k["method"], k["concentration"], k["n_particles"], k["body_force"], k["seed"])
-                  for k in sw.plan_scenes(plan))
+                  for k in sw.sweep_scenes(plan))
     assert sorted(p.name for p in (out / "runs").iterdir()) == keys
     assert all(res is not None for _, res in sw.results(out))
     assert not list(out.rglob("*.tmp")) and not list(out.rglob("checkpoint.npz"))
@@ -336,7 +336,7 @@ def test_a_sweep_grows_in_place_keeping_its_runs(tmp_path, capsys):
     assert "9 runs, 4 already done, 5 to run" in capsys.readouterr().err
     assert {p: p.stat().st_mtime_ns for p in kept} == kept
     assert [int(r["runs"]) for r in read_csv(out / "summary.csv")] == [3, 3, 3]
-    assert sw.read_plan(out)["seeds"] == [0, 1, 2]
+    assert sw.read_sweep(out)["seeds"] == [0, 1, 2]
     # a change of run fields is not growth
     assert main(base + ["--concentrations", "0,0.1,0.2", "--seeds", "3", "--rtol", "0.05"]) == 2
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from refsim.channel import build_channel, set_flow_profile
 from refsim.forces import SplineForce
-from refsim.interfaces import Method
+from refsim.interfaces import Method, RunInfo
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT
 
@@ -12,7 +12,8 @@ from refsim.state import FLUID, PROPPANT
 class Toy(Method):
     """N = 400, c = 0.1, seed 3 flows at v_av ~ 0.05; subclasses change the method->runner info
     through :attr:`info_extra` (e.g. a shorter ``min_time``, or no slow-mode floor; a
-    ``speed_limit`` there also sets the simulation's) and leave out the keys in :attr:`drop`."""
+    ``speed_limit`` there sets the simulation's) and leave out the fields in :attr:`drop`
+    (a :class:`~refsim.interfaces.RunInfo` without them)."""
     name = "toy"
     info_extra: dict = {}
     drop: tuple = ()
@@ -32,10 +33,10 @@ class Toy(Method):
         info = dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s, concentration=ch.concentration,
                     n_proppant=ch.n_proppant, default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
                     overlap_tolerance=0.5 * a, relaxation_time=None)
-        info.update(self.info_extra)
+        info.update({k: v for k, v in self.info_extra.items() if k != "speed_limit"})
         for k in self.drop:
             info.pop(k)
         sim = Simulation(ch.state, ch.box, forces, LeapFrog(0.01 * tstar), bodies=ch.bodies,
-                         gravity=1e-3, skin=0.3 * a, rng=rng, info=info)
+                         body_force=1e-3, skin=0.3 * a, rng=rng, info=RunInfo(**info))
         sim.speed_limit = self.info_extra.get("speed_limit", 10.0)
         return sim

@@ -41,7 +41,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import refsim
-from refsim import analysis, plugins, testing
+from refsim import analysis, registry, testing
 
 SIZE = os.environ.get("REFSIM_TUTORIAL_SIZE", "small")
 OUT = Path(os.environ.get("REFSIM_TUTORIAL_OUT", "tutorial_output"))
@@ -102,7 +102,7 @@ print("the DPD force passes the kit")
 
 # %% [markdown]
 # Once the plugin is registered (next section), the project's own suite runs the same kit over it
-# without any new test code: `tests/test_kit.py` parametrizes over `refsim.plugins.force_models()`,
+# without any new test code: `tests/test_kit.py` parametrizes over `refsim.registry.force_models()`,
 # so `pytest -m property` checks every installed force model.
 #
 # ## 3. The method
@@ -116,11 +116,11 @@ print("the DPD force passes the kit")
 #    so the soft fluid stays out and does not slip);
 # 2. Maxwell velocities at kT plus the Poiseuille profile (9) from an estimated viscosity;
 # 3. the one force model, seeded from the scene's `rng` only (reproducible runs);
-# 4. `refsim.simulation.LeapFrog`, the body force `gravity=g`, no thermostat (DPD is its own);
-# 5. `sim.info`: `channel_width`, `f_p`, `density`, `concentration`, `n_proppant`, `min_time`,
-#    `default_max_time`, `relaxation_time`, `y_bounds`, `parameters`, ... — everything the shared
-#    run loop and `result.json` need (the table in `docs/plugins.md`, section 3). The runner checks
-#    them when `build` returns and names a missing key and what it is for.
+# 4. `refsim.simulation.LeapFrog`, the body force `body_force=g`, no thermostat (DPD is its own);
+# 5. `sim.info`, a `refsim.RunInfo`: `channel_width`, `f_p`, `density`, `concentration`, `n_proppant`,
+#    `min_time`, `default_max_time`, `relaxation_time`, `y_bounds`, `parameters`, ... — everything the
+#    shared run loop and `result.json` need (the table in `docs/plugins.md`, section 3). A required
+#    field left out or a value out of range is refused naming the field and what it is for.
 
 # %%
 print("dpd known before registering:", "dpd" in refsim.methods(), "(True only if the package is pip-installed)")
@@ -128,7 +128,7 @@ print("dpd known before registering:", "dpd" in refsim.methods(), "(True only if
 # %% [markdown]
 # ## 4. Registering
 #
-# **In a session** (a notebook, a test): `refsim.plugins.register(module)`.
+# **In a session** (a notebook, a test): `refsim.registry.register(module)`.
 #
 # **As a package**: advertise the module under the entry-point group `refsim` in `pyproject.toml`
 #
@@ -139,8 +139,8 @@ print("dpd known before registering:", "dpd" in refsim.methods(), "(True only if
 # `refsim run --method dpd ...` works from the shell, with no change to refsim.
 
 # %%
-plugins.register(refsim_dpd, name="dpd")
-for name, (cls, plugin) in sorted(plugins.methods().items()):
+registry.register(refsim_dpd, name="dpd")
+for name, (cls, plugin) in sorted(registry.methods().items()):
     print(f"{name:<9} from plugin {plugin!r:<12} {cls.description}")
 
 try:
@@ -191,8 +191,8 @@ fig.savefig(OUT / "03_dpd_profile.png", dpi=120)
 #   this one (fast kernel equal to a plain loop, the fluctuation-dissipation temperature, ...).
 # * Register integrators and thermostats through `refsim_register_integrators` and
 #   `refsim_register_thermostats`; the kit checks time reversibility and the target temperature.
-# * Unregister the session plugin with `refsim.plugins.unregister(refsim_dpd)`.
+# * Unregister the session plugin with `refsim.registry.unregister(refsim_dpd)`.
 
 # %%
-plugins.unregister(refsim_dpd)
+registry.unregister(refsim_dpd)
 print("figure written to", (OUT / "03_dpd_profile.png").resolve())

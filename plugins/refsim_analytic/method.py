@@ -17,8 +17,8 @@ from refsim import theory
 from refsim.interfaces import Method
 from refsim.result import Result
 from refsim.scene import SceneError
+from refsim_sph.params import sph_parameters   # the fluid of the analytic method is the SPH fluid
 
-N0, A0, RHO_F, NU, G0 = 4e4, 0.3, 1.0, 0.23 * 2.5 * 0.3 * np.sqrt(6.0), 2.0e-4
 
 
 def relative_viscosity(c, model: str = "fit34"):
@@ -35,6 +35,7 @@ class AnalyticMethod(Method):
     name = "analytic"
     description = "closed-form Poiseuille flow (9)-(12), viscosity by Einstein (1) or fit (34)"
     carriers = ("newtonian", "power-law")
+    label, color = "analytic", "tab:green"
 
     def validate(self, scene) -> None:
         if scene.carrier == "power-law" and (scene.concentration > 0 or scene.proppant):
@@ -47,11 +48,11 @@ class AnalyticMethod(Method):
     def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
         t0 = time.perf_counter()
         n_side = int(round(np.sqrt(scene.n_particles)))
-        a0 = A0 * np.sqrt(N0 / scene.n_particles)
+        par = sph_parameters(scene.n_particles, scene.body_force)      # (30), (32) scaled by (21)-(22)
+        a0, g0, rho_f = par["a"], par["g0"], par["rho_nominal"]
         w = n_side * a0
-        g0 = G0 if scene.body_force is None else scene.body_force
-        f_p = RHO_F * g0                      # rho_s g is held fixed at every c (section 4)
-        mu0 = NU * RHO_F
+        f_p = rho_f * g0                      # rho_s g is held fixed at every c (section 4)
+        mu0 = par["mu0"]
         self.validate(scene)
         n = float(scene.behavior_index) if scene.carrier == "power-law" else 1.0
         if scene.carrier == "power-law":
@@ -69,7 +70,7 @@ class AnalyticMethod(Method):
         F = lambda e: e - np.sign(e) * np.abs(e) ** (k + 1) / (k + 1)  # noqa: E731
         v = vm * (F(eta_hi) - F(eta_lo)) / (eta_hi - eta_lo)
         v_av = float(theory.v_average(f_p, w, mu, n))
-        rho_s = RHO_F * (1 + (scene.density_ratio - 1) * scene.concentration)
+        rho_s = rho_f * (1 + (scene.density_ratio - 1) * scene.concentration)
         res = Result(
             method=self.name, concentration=float(scene.concentration), n_particles=int(scene.n_particles),
             seed=int(scene.seed), steps=0, dt=0.0, time=0.0, channel_width=float(w),
@@ -81,7 +82,7 @@ class AnalyticMethod(Method):
             refsim_version=_version(), hydrodynamic_width=float(w), v_max=vm,
             concentration_requested=float(scene.concentration), stopped_because="closed form",
             scene=scene.to_dict(),
-            parameters={"nu": NU, "rho_f": RHO_F, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
+            parameters={"nu": par["nu"], "rho_f": rho_f, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
                         "viscosity_model": scene.viscosity_model, "carrier": scene.carrier,
                         "behavior_index": n, "consistency": mu},
         )

@@ -12,17 +12,17 @@ import math
 
 import numpy as np
 
-from scipy.spatial import cKDTree
 
-from refsim.channel import build_channel, place_disks, set_flow_profile
+from refsim.channel import build_channel, set_flow_profile
 from refsim.forces import SplineForce
-from refsim.interfaces import Method
+from refsim.interfaces import Method, RunInfo
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, WALL
 from refsim.theory import start_relative_viscosity
 
 from . import params as P
+from .cost import COST_MODEL
 from .thermostat import StripeBerendsen
 
 #: Smallest proppant radius over a that still gives a two-ring multisphere disk (figure 1).
@@ -41,7 +41,7 @@ OVERLAP_TOLERANCE = 0.6
 EXCLUSION_OVER_R = 1.0
 #: Radius R_ex = R - DISPLACED_GAP_OVER_A a of the bulk fluid an equilibrated disk displaces.  The
 #: fluid sites removed for the disks are the n_p pi R_ex^2 / a0^2 lattice sites nearest to a disk
-#: centre (:func:`exclusion_radius`), an exact count, not a cut at a fixed radius: the number of
+#: centre (``build_channel(displaced_gap=...)``), an exact count, not a cut at a fixed radius: the number of
 #: lattice sites inside a fixed radius scatters by ~1 site per disk with the disk's lattice offset.
 #: Measured at N = 1600, R/a = 1.96, c = 0.15 (seed 1, 2; bulk = > R + 2.5 a from disks, > 3 a from
 #: walls; pure fluid 0.4645 / a^2 ...): cut at R: bulk 0.4580, 0.4546 (-1.4 %, -2.1 %) and
@@ -90,7 +90,7 @@ def relax_overlaps(sim, fmax: float, step: float, max_iter: int = 1000) -> int:
     """
     st, box = sim.state, sim.box
     free = np.nonzero(st.free)[0]
-    g, sim.gravity = sim.gravity, 0.0
+    g, sim.body_force = sim.body_force, 0.0
     try:
         for it in range(max_iter):
             sim.compute_forces()
@@ -101,30 +101,8 @@ def relax_overlaps(sim, fmax: float, step: float, max_iter: int = 1000) -> int:
             st.x[free] += F * (step / np.maximum(Fm, fmax))[:, None]
             box.wrap(st.x)
     finally:
-        sim.gravity, sim.needs_forces = g, True
+        sim.body_force, sim.needs_forces = g, True
     return it
-
-
-def exclusion_radius(centres: np.ndarray, n_side: int, a0: float, r_ex: float, periodic_y: bool = False) -> float:
-    """Distance cut that removes exactly round(n_p pi r_ex^2 / a0^2) fluid lattice sites.
-
-    The lattice is that of :func:`refsim.channel.build_channel` (``n_side`` rows of spacing ``a0``);
-    sites are ranked by their distance to the nearest disk centre (periodic in x) and the cut is put
-    half-way between the last removed and the first kept site.
-    """
-    centres = np.asarray(centres, float).reshape(-1, 2)
-    if not len(centres):
-        return 0.0
-    w = n_side * a0
-    g = (np.arange(n_side) + 0.5) * a0
-    gx, gy = np.meshgrid(g, g)
-    size = [w, w if periodic_y else 1e9]
-    c = np.column_stack([centres[:, 0] % w, centres[:, 1] % w if periodic_y else centres[:, 1]])
-    dist, _ = cKDTree(c, boxsize=size).query(np.column_stack([gx.ravel(), gy.ravel()]), k=1)
-    d = np.sort(dist)
-    k = int(round(len(centres) * math.pi * r_ex ** 2 / a0 ** 2))
-    k = min(max(k, 0), len(d) - 1)
-    return float(0.5 * (d[k - 1] + d[k])) if k > 0 else float(0.5 * d[0])
 
 
 def relaxation_time(w: float, mu: float, rho: float) -> float:
@@ -137,6 +115,8 @@ class PDMethod(Method):
 
     name = "pd"
     description = "particle dynamics: spline-potential fluid, multisphere proppant, stripe Berendsen thermostat"
+    label, color = "PD", "tab:blue"
+    cost_model = COST_MODEL
 
     def validate(self, scene) -> None:
         p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor)
@@ -158,18 +138,9 @@ class PDMethod(Method):
     def build(self, scene, rng):
         self.validate(scene)
         p = P.pd_parameters(scene.n_particles, dt=scene.dt, dt_factor=scene.dt_factor, body_force=scene.body_force)
-        n_side = math.isqrt(p.n)
-        w0 = n_side * p.a0
-        R = scene.radius_ratio * w0
-        if scene.proppant:
-            centres = np.asarray(scene.proppant, float).reshape(-1, 2)
-        else:   # the same random sequential addition (same rng draws) build_channel would do
-            n_p = int(round(scene.concentration * w0 ** 2 / (math.pi * R ** 2)))
-            centres = place_disks(n_p, R, w0, gap=0.5 * p.a, wall_gap=0.5 * p.a, rng=rng)
-        excl = exclusion_radius(centres, n_side, p.a0, R - DISPLACED_GAP_OVER_A * p.a) if len(centres) else R
         ch = build_channel(n_particles=p.n, concentration=scene.concentration, spacing=p.a0, member_spacing=p.a,
                            mass=p.m, rng=rng, radius_ratio=scene.radius_ratio, density_ratio=scene.density_ratio,
-                           proppant=centres if len(centres) else scene.proppant, exclusion=excl)
+                           proppant=scene.proppant, displaced_gap=DISPLACED_GAP_OVER_A * p.a)
         st, w = ch.state, ch.w
         has_bodies = ch.bodies is not None
         # initial stream profile (9), n = 1, of the pure fluid (or the suspension's, fit34/einstein)
@@ -197,24 +168,23 @@ class PDMethod(Method):
         min_time = 3.0 * tau
         # centre-of-mass samples every 4 steps (0.05 t*): the series' integrated autocorrelation time is
         # 40-110 time units (~1000 steps) at N = 1600, so denser samples add cost and no information
-        info = dict(
+        info = RunInfo(
             channel_width=w,
             channel_width_definition=("w = n a0: n fluid lattice rows of spacing a0, the walls' inner rows "
                                       "at y = -a0/2 and w + a0/2"),
             f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
             default_max_time=8.0 * tau, min_time=min_time, sample_every=4, profile_every=5,
             y_bounds=ch.y_bounds, overlap_tolerance=OVERLAP_TOLERANCE * p.a, relaxation_time=tau,
-            sound_speed=p.v_s,
             parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,
                             R_over_a=ch.radius / p.a, n_fluid=ch.n_fluid, v_max_init=v_max,
                             mu_ref=P.MU_REF, mu_ref_err=P.MU_REF_ERR, N0=P.N0, thermostat=thermo.name,
                             thermostat_stripe=p.stripe, thermostat_layer=p.a_cut),
         )
         sim = Simulation(st, ch.box, pd_forces(p, has_bodies), LeapFrog(p.dt), thermostat=thermo,
-                         bodies=ch.bodies, gravity=g, skin=p.skin, rng=rng, info=info)
+                         bodies=ch.bodies, body_force=g, skin=p.skin, rng=rng, info=info)
         sim.speed_limit = 5.0 * p.v_s
         if has_bodies:
-            sim.info["relax_iterations"] = relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
+            sim.info.parameters["relax_iterations"] = relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
         return sim
 
 
@@ -234,7 +204,11 @@ def build_periodic(n_particles: int, rng: np.random.Generator, *, proppant=None,
     fl = np.nonzero(ch.state.kind == FLUID)[0]
     ch.state.v[fl] = thermal_velocities(len(fl), p.v0 if v0 is None else v0, rng)
     sim = Simulation(ch.state, ch.box, pd_forces(p, ch.bodies is not None, walls=False), LeapFrog(p.dt),
-                     bodies=ch.bodies, skin=p.skin, rng=rng, info={"parameters": p.as_dict(), "channel_width": ch.w})
+                     bodies=ch.bodies, skin=p.skin, rng=rng,
+                     info=RunInfo(channel_width=ch.w, f_p=0.0, density=ch.rho_s, concentration=ch.concentration,
+                                  n_proppant=ch.n_proppant, default_max_time=1.0, min_time=0.0,
+                                  y_bounds=(ch.box.y_lo, ch.box.y_hi), relaxation_time=None,
+                                  parameters=p.as_dict()))
     sim.speed_limit = 5.0 * p.v_s
     if ch.bodies is not None:
         relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)

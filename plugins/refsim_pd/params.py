@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from refsim import theory
 from refsim.theory import scale_pd
 
 #: Reference system of (30)-(31).
@@ -141,12 +142,6 @@ def default_body_force(n_particles: int) -> float:
     return G_REF * N0 / max(lattice_n(n_particles), N_NEWTONIAN)
 
 
-def t_star_of(n_particles: int) -> float:
-    """t* of (26) at N lattice sites."""
-    s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, lattice_n(n_particles))
-    return 2 * math.pi * math.sqrt(s["m"] * s["a"] / (6 * s["f"]))
-
-
 def pd_parameters(n_particles: int, *, dt: float | None = None, dt_factor: float | None = None,
                   body_force: float | None = None) -> PDParameters:
     """PD parameters (30)-(31) scaled to ``n_particles`` by (21)-(28).
@@ -164,11 +159,11 @@ def pd_parameters(n_particles: int, *, dt: float | None = None, dt_factor: float
     n = lattice_n(n_particles)
     s = scale_pd(A_REF, M_REF, F_REF, G_REF, N0, n)
     a, m, f = s["a"], s["m"], s["f"]
-    t_star = 2 * math.pi * math.sqrt(m * a / (6 * f))
+    t_star = theory.t_star(m, a, f)
     if dt is None:
         dt = (DT_SAFETY * DT_MAX_OVER_TSTAR if dt_factor is None else dt_factor) * t_star
     D = f * a / 12
-    v_s = math.sqrt(6 * f * a / m)
+    v_s = theory.sound_speed(f, a, m)
     return PDParameters(n=n, a=a, m=m, f=f, a0=A0_OVER_A * a, a_cut=ACUT_OVER_A * a,
                         b=(13 / 7) ** (1 / 6) * a, t_star=t_star, dt=float(dt), v_s=v_s, D=D,
                         kT=KT_OVER_D * D, v0=V0_OVER_VS * v_s,

@@ -84,7 +84,7 @@ class StripeBerendsen(Thermostat):
     def example(cls, sim):
         """A stripe thermostat on ``sim`` (PD parameters from ``sim.info`` if present, else a stripe
         of a fifth of the box at the current mean kinetic energy per free particle)."""
-        p, box = sim.info.get("parameters", {}), sim.box
+        p, box = getattr(sim.info, "parameters", None) or {}, sim.box
         n = max(int(np.count_nonzero(sim.state.free)), 1)
         kT = p.get("kT") or sim.kinetic_energy() / n or 1.0
         return cls(kT=kT, width=p.get("stripe", 0.2 * box.lx), layer=p.get("a_cut", box.ly / 10),

@@ -11,7 +11,7 @@ next to them.  The paper's remedy, implemented by :func:`equilibrate`:
    of the smoothing length) until the mean fluid pressure has come down to ``0.01 K``
    (``K = gamma B`` the bulk modulus);
 3. *settle*: ``rho0`` is then fixed at the value that gives exactly ``0.01 K`` for the
-   current densities (closed form, :func:`refsim_sph.method.rho0_for_pressure`), the system
+   current densities (closed form, :func:`refsim_sph.params.rho0_for_pressure`), the system
    relaxes for ``HOLD`` more crossing times, and ``rho0`` is set once more the same way.
 
 Fluid and disks move by the equations of motion (17)-(20), (14), (15) without body force,
@@ -50,6 +50,8 @@ import numpy as np
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID
 from refsim.storage import atomic_write_npz
+
+from .params import SKIN, rho0_for_pressure
 
 #: bump when the procedure changes: old cache entries are then ignored
 EQ_VERSION = 2
@@ -113,7 +115,6 @@ def equilibrate(ch, forces, par: dict, dt: float, progress=None) -> dict:
     dt : float
         Time step of the equilibration.
     """
-    from .method import SKIN, rho0_for_pressure
     t0 = time.process_time()
     sph = forces[0]
     st, bodies = ch.state, ch.bodies
@@ -122,8 +123,8 @@ def equilibrate(ch, forces, par: dict, dt: float, progress=None) -> dict:
         bodies.vel[:] = 0.0
         bodies.omega[:] = 0.0
         bodies.place(st, ch.box)
-    sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=bodies, gravity=0.0, skin=SKIN * par["a"],
-                     info={"y_bounds": ch.y_bounds, "overlap_tolerance": 0.5 * par["a"]})
+    sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=bodies, body_force=0.0, skin=SKIN * par["a"])
+    sim.y_bounds, sim.overlap_tolerance = ch.y_bounds, 0.5 * par["a"]
     sim.speed_limit = 5.0 * par["v_s"]
     t_cross = par["a_cut"] / par["v_s"]
     damp = math.exp(-dt / (DAMP * t_cross))

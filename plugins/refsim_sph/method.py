@@ -42,27 +42,22 @@ import numpy as np
 
 from refsim.channel import build_channel, set_flow_profile
 from refsim.forces import SplineForce
-from refsim.interfaces import Method
+from refsim.interfaces import Method, RunInfo
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, WALL
 
 from . import params as P
+from .cost import COST_MODEL
+from .equilibrate import equilibrated
 from .force import SPHForce
+from .params import SKIN, rho0_for_pressure
 
-#: Verlet skin in units of the spacing a (pairs within a_cut + skin are kept).
-SKIN = 0.3
 #: steps between checks of the local stability bound with proppant (Simulation.stability): a gap
 #: closes over hundreds of steps, a check costs about a fifth of a step
 STABILITY_EVERY = 5
 #: thermal-like random velocities v0 / v_s of (32); 0 switches them off (see ``SPHMethod``)
 V0_OVER_VS = 0.0
-
-
-def rho0_for_pressure(rho, B, gamma, p_target):
-    """The ``rho0`` for which the mean of ``B ((rho_i/rho0)^gamma - 1)`` equals ``p_target``."""
-    rho = np.asarray(rho, float)
-    return float((np.mean(rho ** gamma) / (1.0 + p_target / B)) ** (1.0 / gamma))
 
 
 def make_forces(par: dict, rho0: float, proppant: bool, bodies=None, **sph_options):
@@ -120,6 +115,8 @@ class SPHMethod(Method):
     name = "sph"
     description = "smoothed particle hydrodynamics (17)-(20), Lucy kernel, parameters (30), (32)"
     carriers = ("newtonian", "power-law")
+    label, color = "SPH", "tab:red"
+    cost_model = COST_MODEL
     #: default dt = SAFETY * smallest stability limit
     SAFETY = 1.0
     #: keyword options of SPHForce (wall treatment); see refsim_sph.force
@@ -253,14 +250,13 @@ class SPHMethod(Method):
         sph.prepare(ch.state, ch.box)
         info_eq = {}
         if has_p:
-            from .equilibrate import equilibrated
             info_eq = equilibrated(ch, forces, par, scene, dt_max=min(lim.values()),
                                    sph_options=self.sph_options)
             sph.rho0 = info_eq["rho0"]
         g = par["g0"] * ch.rho_f / ch.rho_s
         st = ch.state
         st.v[:] = 0.0
-        sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, gravity=g,
+        sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, body_force=g,
                          skin=SKIN * par["a"], rng=rng)
         sim.compute_forces()
         rho_fl = sph.rho[st.kind == FLUID]
@@ -285,7 +281,7 @@ class SPHMethod(Method):
                        members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par["a"],
                        reynolds=ch.rho_f ** 2 * par["g0"] * w ** 3 / (8 * par["mu0"] ** 2),
                        mach=self.v_max(scene.replace(init="poiseuille"), par, w) / par["v_s"])
-        sim.info = dict(
+        sim.info = RunInfo(
             channel_width=w,
             channel_width_definition=("w = n a0, the planes half a spacing outside the outer fluid rows "
                                       "(midway between the last fluid row and the first wall row); the "
@@ -295,8 +291,8 @@ class SPHMethod(Method):
             # the fluid alone is deterministic and laminar: no fluctuating slow mode to sample
             relaxation_time=_decay_time(tau, ch.concentration) if ch.bodies is not None else None,
             y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par["a"], parameters=par_out,
-            sound_speed=par["v_s"], viscosity=par["mu0"],
         )
+        sim.y_bounds, sim.overlap_tolerance = sim.info.y_bounds, sim.info.overlap_tolerance
         sim.speed_limit = 5.0 * par["v_s"]
         if has_p or "behavior_index" in par:
             # fluid between disks is damped and held more stiffly than dt_limits assume: check

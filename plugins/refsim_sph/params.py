@@ -19,6 +19,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from refsim import theory
+
 N0 = 4.0e4
 A0, M0, F0 = 0.3, 0.09, 0.3
 H_OVER_A = 2.5            # a_cut / a (32)
@@ -81,11 +85,11 @@ def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
     a, m = _scale(n_particles)
     f = F0 * math.sqrt(N0 / n_particles)                # (22), as PD's f
     a_cut = H_OVER_A * a
-    v_s = math.sqrt(6.0 * f * a / m)                      # = 2.449 at every N
+    v_s = theory.sound_speed(f, a, m)                     # = 2.449 at every N
     rho_nom = m / a ** 2                                  # = 1
     B = rho_nom * v_s ** 2 / GAMMA
     nu = BETA * H_OVER_A * A0 * math.sqrt(6.0 * F0 * A0 / M0)   # fixed: 0.23 a_cut(N0) v_s
-    t_star = 2.0 * math.pi * math.sqrt(m * a / (6.0 * f))
+    t_star = theory.t_star(m, a, f)
     g0 = MG_OVER_F * F0 / M0 if body_force is None else float(body_force)
     return dict(a=a, a0=a, m=m, f=f, a_cut=a_cut, h_eff=0.5 * a_cut, v_s=v_s, rho_nominal=rho_nom,
                 B=B, K=GAMMA * B, gamma=GAMMA, eps=EPS, eps_a2=EPS * a * a, nu=nu, mu0=nu * rho_nom,
@@ -157,3 +161,13 @@ def viscous_time(par: dict, w: float) -> float:
     tau = w * w / (math.pi ** 2 * par["nu"])
     n = par.get("behavior_index", 1.0)
     return tau / n if n < 1 else tau
+
+
+#: Verlet skin in units of the spacing a (pairs within a_cut + skin are kept).
+SKIN = 0.3
+
+
+def rho0_for_pressure(rho, B, gamma, p_target):
+    """The ``rho0`` for which the mean of ``B ((rho_i/rho0)^gamma - 1)`` equals ``p_target``."""
+    rho = np.asarray(rho, float)
+    return float((np.mean(rho ** gamma) / (1.0 + p_target / B)) ** (1.0 / gamma))

@@ -2,7 +2,7 @@
 
 A plugin is just a module with ``@refsim.hookimpl`` functions.  This one is advertised in
 ``pyproject.toml`` under the entry-point group ``refsim`` (``dpd = "refsim_dpd"``), so an
-installed copy is found by ``refsim methods``; in a notebook, ``refsim.plugins.register(refsim_dpd)``
+installed copy is found by ``refsim methods``; in a notebook, ``refsim.registry.register(refsim_dpd)``
 does the same for the running session.
 """
 from refsim import hookimpl

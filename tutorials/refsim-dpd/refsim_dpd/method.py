@@ -11,11 +11,12 @@ import math
 import numpy as np
 
 from refsim.channel import build_channel, set_flow_profile
-from refsim.interfaces import Method
+from refsim.interfaces import Method, RunInfo
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID
 
+from .cost import COST_MODEL
 from .force import DPDForce, StepClock
 
 RC, MASS, KT, SPACING = 1.0, 1.0, 1.0, 0.5        # rc, m, kT, lattice spacing a0 (rho = 4)
@@ -38,6 +39,8 @@ class DPDMethod(Method):
 
     name = "dpd"
     description = "example plugin: Groot-Warren DPD fluid, c = 0 only (tutorials/refsim-dpd)"
+    label, color = "DPD", "tab:purple"                  # how tables and plots name it
+    cost_model = COST_MODEL                             # what `refsim run --rtol` plans from (cost.py)
 
     def validate(self, scene) -> None:
         # Method-specific limits: say what is wrong and what is allowed (refsim.SceneError).
@@ -70,21 +73,20 @@ class DPDMethod(Method):
         force = DPDForce(A=A_FLUID, gamma=GAMMA, kT=KT, dt=dt, rc=RC, A_wall=A_WALL, gamma_wall=GAMMA_WALL,
                          seed=int(rng.integers(2 ** 63)))
         tau = w * w * ch.rho_f / (math.pi ** 2 * mu)              # viscous relaxation w^2 / (pi^2 nu)
-        info = dict(
+        info = RunInfo(
             channel_width=w,
             channel_width_definition="w = n a0: n fluid lattice rows, wall inner rows at -a0/2 and w + a0/2",
             f_p=ch.rho_f * g, density=ch.rho_s, concentration=0.0, n_proppant=0,
             default_max_time=6.0 * tau, min_time=(0.5 if v_max else 1.0) * tau,
             relaxation_time=tau,          # slowest mode: the error floor and shortest window of the runner
-            sample_every=1, profile_every=5, y_bounds=ch.y_bounds, overlap_tolerance=math.inf,
-            sound_speed=math.sqrt(KT / MASS + 2 * math.pi / 24 * A_FLUID * ch.rho_f),  # 2D virial EOS
+            sample_every=1, profile_every=5, y_bounds=ch.y_bounds,
             parameters=dict(rc=RC, m=MASS, kT=KT, a0=SPACING, rho=ch.rho_f, A=A_FLUID, A_wall=A_WALL,
                             gamma=GAMMA, gamma_wall=GAMMA_WALL, sigma=force.sigma, dt=dt, g=g, mu_estimate=mu,
                             relaxation_time=tau, v_max_start=v_max, noise_seed=force.seed),
         )
         # 5. no thermostat (DPD is one), no rigid bodies (c = 0): only what the scene needs
-        sim = Simulation(st, ch.box, [force], LeapFrog(dt), gravity=g, skin=0.3 * RC, rng=rng, info=info)
-        sim.speed_limit = 5.0 * info["sound_speed"]
+        sim = Simulation(st, ch.box, [force], LeapFrog(dt), body_force=g, skin=0.3 * RC, rng=rng, info=info)
+        sim.speed_limit = 5.0 * math.sqrt(KT / MASS + 2 * math.pi / 24 * A_FLUID * ch.rho_f)  # 2D virial EOS
         sim.compute_forces()          # forces at step 0 with step key 0 ...
         force.step = 1                # ... then one fresh key per later force evaluation
         sim.attach(StepClock(force), 1)

@@ -84,3 +84,20 @@ def get_method(method):
     if method not in table:
         raise SceneError("method", method, f"one of {', '.join(sorted(table)) or '(none installed)'}")
     return table[method][0]()
+
+
+def label(name: str) -> str:
+    """The installed method's :attr:`~refsim.interfaces.Method.label` (its name if it has none)."""
+    cls = methods().get(name, (None,))[0]
+    return getattr(cls, "label", "") or name
+
+
+def color(name: str, k: int = 0) -> str:
+    """The installed method's plot colour, else colour ``C<k>`` of matplotlib's cycle."""
+    cls = methods().get(name, (None,))[0]
+    return getattr(cls, "color", None) or f"C{k}"
+
+
+def particle_methods() -> list:
+    """Names of the installed methods that simulate particles (not closed forms)."""
+    return sorted(n for n, (cls, _) in methods().items() if not cls.closed_form())

@@ -1,0 +1,51 @@
+"""The cost model of ``sph`` for ``refsim run --rtol`` (:class:`refsim.plan.CostModel`).
+
+``measured``: the end of each seed-1 standard-error curve of ``refsim bench --work-precision --out
+docs/images`` (docs/images/work_precision.csv, docs/work-precision.md; a test checks the two agree);
+at c = 0 the run to steady state of the accuracy study (the laminar SPH fluid has no noise to speak
+of: its run stops at the first check after min_time, and the error is the bias).  Beyond the
+measured N: the viscosity is a parameter, so tau is fixed; with disks the noise is their arrangement
+(the same number at every N), A fixed; the step goes as t* (26) (the sound limit binds up to N ~ 2.2e4).
+"""
+from refsim.plan import MEASURED_FROM, CostModel
+
+COST_MODEL = CostModel(
+    measured={0.0: {900: {'B': 2e-05,
+                          'bias': -0.00102707,
+                          'build': 0.0,
+                          'dt': 0.375588,
+                          'min_time': 319.25,
+                          'n_total': 1020,
+                          'rate': 762300.0,
+                          's': 0.0,
+                          'steady_start': 259.156,
+                          'tau': 863.253},
+                    2500: {'B': 1e-05,
+                           'bias': -0.000264398,
+                           'build': 0.0,
+                           'dt': 0.225353,
+                           'min_time': 251.494,
+                           'n_total': 2700,
+                           'rate': 1344700.0,
+                           's': 0.0,
+                           'steady_start': 224.902,
+                           'tau': 863.253}},
+              0.15: {900: {'B': 0.15828,
+                           'build': 0.01,
+                           'dt': 0.375588,
+                           'min_time': 2634.24,
+                           'n_total': 964,
+                           'rate': 1037600.0,
+                           's': 0.00685,
+                           'steady_start': 3310.44,
+                           'tau': 664.833},
+                     2500: {'B': 0.12927,
+                            'build': 0.01,
+                            'dt': 0.225353,
+                            'min_time': 2634.24,
+                            'n_total': 2591,
+                            'rate': 1365200.0,
+                            's': 0.00677,
+                            'steady_start': 3292.41,
+                            'tau': 664.833}}},
+    a_exponent=(0.0, 0.0), tau_exponent=0.0, dt_exponent=-0.5, slow_mode_at_c0=False, source=MEASURED_FROM)

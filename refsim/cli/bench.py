@@ -1,0 +1,57 @@
+"""``refsim bench``: throughput per method and N, and the work-precision study."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..bench import LARGE, SIZES, throughput, work_precision
+from .. import registry
+from ..scene import SceneError
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="throughput and work-precision benchmarks",
+                       description="Measure particle-steps/s, pairs per particle, steps per neighbour "
+                                   "rebuild and peak memory per method and N; optionally speed against error.")
+    p.add_argument("--quick", action="store_true", help="small sizes, short timing (under a minute)")
+    p.add_argument("--large", action="store_true", help="also N = 1.6e5")
+    p.add_argument("--methods", default="pd,sph", help="comma-separated methods (default pd,sph)")
+    p.add_argument("--work-precision", action="store_true", dest="work_precision",
+                   help="also run the work-precision study (writes PNG and CSV to --out)")
+    p.add_argument("--out", default=None, help="folder for work_precision.png/csv")
+    p.add_argument("--json", default=None, help="write {'runs': [...]} to this file")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(a) -> int:
+    ms = [m for m in a.methods.split(",") if m]
+    for m in ms:
+        if m not in registry.particle_methods():
+            raise SceneError("methods", m, "particle methods among " + ", ".join(registry.particle_methods()))
+    if a.work_precision and not a.out:
+        raise SceneError("--out", None, "a folder for the work-precision PNG and CSV")
+    sizes = (2500, 10000) if a.quick else SIZES + (LARGE if a.large else ())
+    seconds = 2.0 if a.quick else 6.0
+    concs = (0.15,) if a.quick else (0.0, 0.15)
+    print(f"{'method':<7}{'N':>8}{'c':>6}{'Mps/s':>8}{'pairs/p':>9}{'steps/rebuild':>15}{'RSS MB':>9}")
+
+    def show(r):
+        print(f"{r['method']:<7}{r['n_particles']:>8}{r['concentration']:>6.2f}"
+              f"{r['particle_steps_per_second'] / 1e6:>8.3f}{r['pairs_per_particle']:>9.1f}"
+              f"{r['steps_per_rebuild']:>15.1f}{r['peak_rss_mb']:>9.0f}", flush=True)
+    rows = throughput(ms, sizes, concs, seconds, progress=show)
+    if a.json:
+        from ..storage import atomic_write_json
+        keys = ("method", "n_particles", "concentration", "particle_steps_per_second", "pairs_per_particle",
+                "steps_per_rebuild", "peak_rss_mb")
+        atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
+                                   "machine": {"python": sys.version.split()[0], "numpy": np.__version__}})
+    if a.work_precision:
+        Path(a.out).mkdir(parents=True, exist_ok=True)
+        wp = work_precision(quick=a.quick, out=a.out,
+                            progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
+        print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")
+    return 0

@@ -1,0 +1,116 @@
+"""The summary of a sweep: one row per (method, c, N, body force) over seeds, its CSV and table, and
+the fits of ``refsim fit`` (the cubic (34) and the power law (13)).
+
+Relative viscosity (figure 6): for one run ``mu_rel = mu_eff(c, seed) / <mu_eff(0)>``, the
+reference being the mean over seeds at c = 0 of the same method, N and body force.  ``mu_rel`` and
+``mu_rel_std`` are the mean and sample standard deviation over seeds, the paper's error bars;
+``mu_rel_err`` is the standard error of that mean including the uncertainty of the c = 0 reference
+(0 at c = 0, where the ratio is 1 by definition).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import math
+import sys
+
+import numpy as np
+
+from .analysis import fit_cubic, fit_power_law, mean_std_over_seeds
+from .storage import atomic_write_bytes
+
+COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
+           "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
+           "c_placed", "channel_width", "f_p")
+
+
+def _stats(x):
+    x = np.asarray(x, float)
+    if not x.size:
+        return float("nan"), float("nan")
+    return float(x.mean()), (float(x.std(ddof=1)) if x.size > 1 else float("nan"))
+
+
+def summary_rows(items, with_body_force=False) -> list:
+    """Summary rows (see the module docstring) from ``[(scene_kwargs, Result or None)]``."""
+    groups: dict = {}
+    for kw, res in items:
+        groups.setdefault((kw["method"], kw["n_particles"], kw["body_force"]), {}) \
+              .setdefault(kw["concentration"], []).append(res)
+    rows = []
+    for (m, n, g), by_c in groups.items():
+        ref_runs = [r for r in by_c.get(0.0, []) if r is not None]
+        mu0 = np.array([r.mu_eff for r in ref_runs])
+        ref, ref_std = _stats(mu0)
+        ref_sem = ref_std / math.sqrt(len(mu0)) if len(mu0) else float("nan")
+        for c in sorted(by_c):
+            runs = [r for r in by_c[c] if r is not None]
+            mu = np.array([r.mu_eff for r in runs])
+            if len(runs) and np.isfinite(ref):
+                st = mean_std_over_seeds(mu / ref)
+                rel, rel_std = st.mean, st.std
+            else:
+                rel = rel_std = float("nan")
+            mu_mean, mu_std = _stats(mu)
+            sem = mu_std / math.sqrt(len(mu)) if len(mu) else float("nan")
+            err = 0.0 if c == 0.0 else rel * math.hypot(sem / mu_mean, ref_sem / ref)
+            row = {"method": m, "concentration": c, "n_particles": n, "body_force": g, "runs": len(runs),
+                   "mu_rel": rel, "mu_rel_std": rel_std, "mu_rel_err": err, "mu_eff": mu_mean,
+                   "mu_eff_std": mu_std}
+            row["v_av"], row["v_av_std"] = _stats([r.v_av for r in runs])
+            row["parabola_deviation"] = _stats([r.parabola_deviation for r in runs])[0]
+            row["c_placed"] = _stats([r.concentration for r in runs])[0]
+            row["channel_width"] = _stats([r.channel_width for r in runs])[0]
+            row["f_p"] = _stats([r.f_p for r in runs])[0]
+            if not with_body_force:
+                row.pop("body_force")
+            rows.append(row)
+    return rows
+
+
+def write_csv(path, rows) -> None:
+    """Write summary rows to ``path`` atomically (floats in full precision, a default body force as
+    ``default``)."""
+    cols = [c for c in COLUMNS if not rows or c in rows[0]]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(float(v)) if isinstance(v, float) else ("default" if v is None else v))
+                    for k, v in r.items()})
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def print_summary(rows, stream=None) -> None:
+    stream = stream or sys.stdout
+    print(f"{'method':<9}{'c':>6}{'N':>8}{'runs':>5}{'mu_rel':>10}{'std':>9}{'err':>9}{'mu_eff':>11}"
+          f"{'v_av':>11}", file=stream)
+    for r in rows:
+        g = f"  g = {r['body_force']:g}" if r.get("body_force") is not None else ""
+        print(f"{r['method']:<9}{r['concentration']:>6.3g}{r['n_particles']:>8}{r['runs']:>5}{r['mu_rel']:>10.4f}"
+              f"{r['mu_rel_std']:>9.4f}{r['mu_rel_err']:>9.4f}{r['mu_eff']:>11.5g}{r['v_av']:>11.5g}{g}", file=stream)
+
+
+def fits(spec: dict, rows: list) -> dict:
+    """The fits of ``refsim fit`` from a sweep's spec and its :func:`summary_rows` (with body force): ``{"cubic": [...], "power_law": [...]}`` (see :func:`refsim.analysis.fit_cubic`; the
+    power law (13) per (method, N, c) where body forces were swept, by :func:`refsim.analysis.fit_power_law`)."""
+    cubic, power = [], []
+    for m, n, g in itertools.product(spec["methods"], spec["particles"], spec["body_forces"]):
+        sel = [r for r in rows if (r["method"], r["n_particles"], r["body_force"]) == (m, n, g)]
+        cubic.append({"method": m, "n_particles": n, "body_force": g, **fit_cubic(sel)})
+    if len(spec["body_forces"]) > 1:
+        for m, n, c in itertools.product(spec["methods"], spec["particles"], spec["concentrations"]):
+            sel = [r for r in rows if (r["method"], r["n_particles"], r["concentration"]) == (m, n, c)
+                   and r["runs"] and np.isfinite(r["v_av"])]
+            entry = {"method": m, "n_particles": n, "concentration": c, "points": len(sel)}
+            err = np.array([r["v_av_std"] / math.sqrt(r["runs"]) for r in sel])
+            v_err = err if len(sel) and np.all(np.isfinite(err)) and np.all(err > 0) else None
+            try:
+                f = fit_power_law([r["f_p"] for r in sel], [r["v_av"] for r in sel],
+                                  float(np.mean([r["channel_width"] for r in sel])), v_err=v_err)
+                entry.update(n=f.n, n_err=f.n_err, M=f.M, M_err=f.M_err, weighted=v_err is not None)
+            except ValueError as exc:
+                entry.update(error=str(exc))
+            power.append(entry)
+    return {"cubic": cubic, "power_law": power}
