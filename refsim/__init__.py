@@ -9,7 +9,7 @@ Quick use::
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402,F401
 
 from .hookspecs import hookimpl  # noqa: E402
 from .interfaces import ForceModel, Integrator, Method, RunInfo, Thermostat  # noqa: E402
@@ -17,7 +17,8 @@ from .result import Result  # noqa: E402
 from .scene import Scene, SceneError, load_scene, validate  # noqa: E402
 from .simulation import DivergenceError, LeapFrog, Simulation  # noqa: E402
 from .api import make_scene, methods, resume, run  # noqa: E402
+from .theory import load_correlation  # noqa: E402
 
 __all__ = ["run", "resume", "make_scene", "Scene", "SceneError", "Result", "Simulation", "LeapFrog",
            "ForceModel", "Integrator", "Thermostat", "Method", "RunInfo", "DivergenceError", "hookimpl",
-           "load_scene", "methods", "__version__"]
+           "load_scene", "load_correlation", "methods", "__version__"]

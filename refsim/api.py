@@ -2,38 +2,15 @@
 (re-exported by :mod:`refsim`).  The command line (:mod:`refsim.cli`) calls these, nothing else."""
 from __future__ import annotations
 
+from .registry import make_scene  # noqa: F401  (a validated scene for an installed method)
 from .result import Result
-from .scene import Scene, SceneError, load_scene, validate
+from .scene import SceneError
 
 
 def methods() -> dict:
     """Installed methods: ``{name: plugin_name}``."""
     from .registry import methods as _m
     return {k: v[1] for k, v in _m().items()}
-
-
-def make_scene(scene=None, **fields) -> Scene:
-    """A validated :class:`Scene` from a Scene, a TOML path, or keyword fields.
-
-    ``particles=`` is accepted as an alias of ``n_particles``.
-    """
-    from .registry import get_method, methods as _methods
-    from .scene import scene_from_mapping
-    if "particles" in fields:
-        fields["n_particles"] = fields.pop("particles")
-    given = {k: v for k, v in fields.items() if v is not None}
-    scene_from_mapping(given)  # rejects unknown keywords
-    if scene is None:
-        sc = Scene(**given)
-    else:
-        sc = (scene if isinstance(scene, Scene) else load_scene(scene)).replace(**given)
-    sc = validate(sc, methods=list(_methods()))
-    method = get_method(sc.method)
-    if sc.carrier not in method.carriers:
-        raise SceneError("carrier", sc.carrier,
-                         f"{' or '.join(method.carriers)} (the carriers method {sc.method} can simulate)")
-    method.validate(sc)
-    return sc
 
 
 def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite=False, plan=False,
@@ -66,7 +43,8 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
     if out is not None:
         from .storage import check_out_folder
         check_out_folder(out, sc, overwrite)
-    return get_method(sc.method).run(sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
+    from .runner import run_method
+    return run_method(get_method(sc.method), sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
 
 
 def plan(scene=None, **fields):

@@ -144,6 +144,24 @@ def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rn
     return centres
 
 
+#: Smallest proppant radius over the member spacing a that still gives a two-ring multisphere disk (figure 1).
+MIN_R_OVER_A = 1.5
+
+
+def check_disk_radius(scene, w: float, a: float) -> None:
+    """Refuse (:class:`SceneError`) a scene with disks of ``R = radius_ratio * w`` below
+    :data:`MIN_R_OVER_A` member spacings ``a``: no two rings of members fit.  R/a grows as sqrt(N)."""
+    if not (scene.concentration > 0 or scene.proppant):
+        return
+    R = scene.radius_ratio * w
+    if R < MIN_R_OVER_A * a:
+        n_min = int(np.ceil(scene.n_particles * (MIN_R_OVER_A * a / R) ** 2))
+        raise SceneError("n_particles", scene.n_particles,
+                         f"a multisphere disk of R = radius_ratio * w = {R:.4g} >= {MIN_R_OVER_A} a = "
+                         f"{MIN_R_OVER_A * a:.4g} (two rings of members, figure 1; R/a = {R / a:.3g} here): at "
+                         f"least {n_min} particles (R/a grows as sqrt N) or a larger radius_ratio")
+
+
 def build_channel(*, n_particles: int, concentration: float, spacing: float, member_spacing: float,
                   mass: float, rng: np.random.Generator, radius_ratio: float = 0.05,
                   density_ratio: float = 2.0, proppant=None, exclusion: float | None = None,

@@ -181,7 +181,7 @@ def save(path, root, scene, **info) -> None:
     JSON numbers shown by :func:`read` (step, time)."""
     w = _Writer()
     tree = w.encode(root, "run")
-    from . import __version__
+    from .version import __version__
     meta = {"format": FORMAT, "version": FORMAT_VERSION, "refsim_version": __version__,
             "scene": json.loads(json.dumps(scene.to_dict())), "scene_hash": scene_hash(scene),
             "info": info, "tree": tree,

@@ -256,9 +256,9 @@ class Thermostat(ABC):
 class Method(ABC):
     """What a plugin registers: a named way to answer a channel scene.
 
-    Subclasses set ``name`` and ``description`` and implement :meth:`build`; the
-    default :meth:`run` builds the simulation and runs it through the shared loop
-    (:func:`refsim.runner.run_simulation`).  A closed-form method overrides :meth:`run`.
+    Subclasses set ``name`` and ``description`` and implement :meth:`build`, whose simulation the
+    shared loop runs (:func:`refsim.runner.run_method`).  A closed-form method overrides :meth:`run`
+    instead.
     """
 
     name: ClassVar[str]
@@ -288,5 +288,8 @@ class Method(ABC):
         """Return a :class:`refsim.simulation.Simulation` for ``scene`` whose ``info`` is a :class:`RunInfo`."""
 
     def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
-        from .runner import run_simulation
-        return run_simulation(self, scene, progress=progress, out=out, checkpoint_every=checkpoint_every)
+        """A closed-form method overrides this and returns a :class:`refsim.Result` itself.  A particle
+        method leaves it: :func:`refsim.runner.run_method` (what ``refsim.run`` calls) runs the
+        simulation ``build`` returns through the shared loop."""
+        raise NotImplementedError(f"{type(self).__name__} is a particle method: run it with refsim.run(...) "
+                                  f"or refsim.runner.run_method(method, scene)")

@@ -36,7 +36,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from . import theory
-from .api import make_scene
+from .registry import make_scene
 from .scene import SceneError
 
 #: Default cap on the predicted CPU seconds of a plan (an rtol costing more is refused).

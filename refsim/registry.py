@@ -1,9 +1,14 @@
 """The plugin manager and the registries built from it."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import pluggy
 
 from . import hookspecs
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 _PM = None
 
@@ -101,3 +106,28 @@ def color(name: str, k: int = 0) -> str:
 def particle_methods() -> list:
     """Names of the installed methods that simulate particles (not closed forms)."""
     return sorted(n for n, (cls, _) in methods().items() if not cls.closed_form())
+
+
+def make_scene(scene=None, **fields) -> Scene:
+    """A validated :class:`~refsim.scene.Scene` from a Scene, a TOML path, or keyword fields: the core's
+    checks of every field (:func:`refsim.scene.validate`), then the installed method's (its carriers
+    and :meth:`~refsim.interfaces.Method.validate`).  ``refsim.make_scene`` is this function.
+
+    ``particles=`` is accepted as an alias of ``n_particles``.
+    """
+    from .scene import Scene, SceneError, load_scene, scene_from_mapping, validate
+    if "particles" in fields:
+        fields["n_particles"] = fields.pop("particles")
+    given = {k: v for k, v in fields.items() if v is not None}
+    scene_from_mapping(given)  # rejects unknown keywords
+    if scene is None:
+        sc = Scene(**given)
+    else:
+        sc = (scene if isinstance(scene, Scene) else load_scene(scene)).replace(**given)
+    sc = validate(sc, methods=list(methods()))
+    method = get_method(sc.method)
+    if sc.carrier not in method.carriers:
+        raise SceneError("carrier", sc.carrier,
+                         f"{' or '.join(method.carriers)} (the carriers method {sc.method} can simulate)")
+    method.validate(sc)
+    return sc

@@ -35,7 +35,7 @@ def _step_count(field: str, t: float, dt: float, slack: float = 0.0) -> int:
 
 
 def _version() -> str:
-    from . import __version__
+    from .version import __version__
     return __version__
 
 
@@ -335,12 +335,13 @@ class Run:
     def _planned_total(self):
         """The planner's predicted run length for this scene, or None (a method it has no data for)."""
         try:
-            from .plan import MEASURED, predict
+            from .plan import model_of, predict
             sc = self.scene
-            if (self.method_name, 0.15 if sc.concentration > 0 else 0.0) not in MEASURED:
+            model = model_of(self.method_name)
+            if (0.15 if sc.concentration > 0 else 0.0) not in model.measured:
                 return None
             return float(predict(self.method_name, sc.concentration, sc.rtol, sc.n_particles,
-                                 dt=self.sim.dt)["total"])
+                                 dt=self.sim.dt, model=model)["total"])
         except Exception:  # noqa: BLE001 - an estimate only
             return None
 
@@ -455,6 +456,14 @@ def start_run(method, scene) -> Run:
     rng = np.random.default_rng(scene.seed)
     sim = build_checked(method, scene, rng)
     return Run(method, scene, sim)
+
+
+def run_method(method, scene, *, progress=None, out=None, checkpoint_every=None) -> Result:
+    """Answer ``scene`` with ``method``: a closed form by its own ``run``, a particle method by
+    :func:`run_simulation` (what ``refsim.run`` does once the scene is validated)."""
+    if type(method).closed_form():
+        return method.run(scene, progress=progress, out=out, checkpoint_every=checkpoint_every)
+    return run_simulation(method, scene, progress=progress, out=out, checkpoint_every=checkpoint_every)
 
 
 def run_simulation(method, scene, *, progress=None, out=None, checkpoint_every=None,

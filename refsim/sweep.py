@@ -350,7 +350,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
             if fresh:
                 shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
                 (out / SUMMARY_FILE).unlink(missing_ok=True)
-            from . import __version__
+            from .version import __version__
             atomic_write_json(out / SWEEP_FILE, {"plan": spec, "runs": len(tasks), "refsim_version": __version__})
             say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
             failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []

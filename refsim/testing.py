@@ -343,7 +343,8 @@ def check_method_reproducible(method, scene=None, steps: int = 20) -> None:
     fix = ("draw every random number from the rng passed to build (or from seeds drawn from it), never "
            "from numpy's global state, the clock or the order of a set")
     if _closed_form(m):
-        a, b = m.run(sc), m.run(sc)
+        from .runner import run_method
+        a, b = run_method(m, sc), run_method(m, sc)
         da, db = a.to_dict(), b.to_dict()
         for d in (da, db):
             d.pop("wall_seconds", None)

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from refsim.runner import run_method
+
 import refsim
 import toys
 from refsim import checkpoint as C
@@ -429,7 +431,7 @@ class Toy(toys.Toy):
 def test_an_adaptive_run_resumes_bit_identically(tmp_path, monkeypatch):
     sc = refsim.validate(refsim.Scene(method="toy", concentration=0.0, n_particles=400, seed=3,
                                       until_steady=True, rtol=0.5, max_time=20.0))
-    whole = Toy().run(sc)
+    whole = run_method(Toy(), sc)
     assert whole.stopped_because.startswith("steady state")
     out = tmp_path / "run"
     run = interrupted(sc, out, at_chunk=2, checkpoint_every=1, monkeypatch=monkeypatch, method=Toy())

@@ -1,4 +1,4 @@
-"""The exported viscosity correlation (refsim fit SWEEP --export, refsim.theory.load_correlation):
+"""The exported viscosity correlation (refsim fit SWEEP --export, refsim.load_correlation):
 round trips from exact and noisy sweeps, the power-law table, refusals of bad files and bad targets."""
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def _export(capsys, sweep_dir, target, **select):
     assert main(["fit", str(sweep_dir), "--export", str(target)]) == 0
     out = capsys.readouterr().out
     assert f"wrote {target} and {target.with_suffix('.csv')}" in out
-    return theory.load_correlation(target, **select)
+    return refsim.load_correlation(target, **select)
 
 
 def _read_csv(path):
@@ -125,10 +125,10 @@ def test_power_law_table_over_body_forces(tmp_path, capsys):
     capsys.readouterr()
     assert main(["fit", str(out), "--export", str(target)]) == 0
     with pytest.raises(CorrelationError, match=r"3 relative_viscosity entries match.*g = 0\.0001; .*g = 0\.0004"):
-        theory.load_correlation(target)
+        refsim.load_correlation(target)
     with pytest.raises(CorrelationError, match="no relative_viscosity entry matches"):
-        theory.load_correlation(target, body_force=3e-4)
-    corr = theory.load_correlation(target, method="analytic", n_particles=900, body_force=2e-4)
+        refsim.load_correlation(target, body_force=3e-4)
+    corr = refsim.load_correlation(target, method="analytic", n_particles=900, body_force=2e-4)
     assert corr.body_force == 2e-4 and abs(corr.k - 28.5) < 1e-9 and corr.has_power_law
     assert corr.power_law_range == (0.0, 0.3)
     mu0 = refsim.run(method="analytic", n_particles=900).mu_eff
@@ -223,12 +223,12 @@ def _drop(doc, key):
 def test_bad_files_are_refused(tmp_path, capsys, analytic_sweep, edit, message):
     bad = _edited(tmp_path, capsys, analytic_sweep, edit)
     with pytest.raises(CorrelationError, match=message):
-        theory.load_correlation(bad)
+        refsim.load_correlation(bad)
 
 
 def test_a_missing_file_is_a_correlation_error(tmp_path):
     with pytest.raises(CorrelationError, match="cannot read"):
-        theory.load_correlation(tmp_path / "none.json")
+        refsim.load_correlation(tmp_path / "none.json")
 
 
 # --------------------------------------------------------------------------- the export target
@@ -281,7 +281,7 @@ def test_export_is_atomic(tmp_path, capsys, monkeypatch, analytic_sweep):
     monkeypatch.undo()
     assert (target.read_bytes(), target.with_suffix(".csv").read_bytes()) == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["corr.csv", "corr.json"]
-    theory.load_correlation(target)
+    refsim.load_correlation(target)
 
 
 def test_nothing_to_export_is_refused(tmp_path, capsys):

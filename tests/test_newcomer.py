@@ -291,7 +291,7 @@ def test_progress_at_a_steady_stop_says_steady_not_a_percentage():
     stream = io.StringIO()
     show = cli.common._progress_printer(stream, every=0.0, tty=False)
     texts = []
-    res = toy().run(toy_scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0),
+    res = runner.run_method(toy(), toy_scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0),
                     progress=lambda run: (texts.append(run.progress_text()), show(run)))
     assert res.stopped_because.startswith("steady state")
     last = _lines(stream)[-1]
@@ -351,18 +351,18 @@ def test_a_broken_progress_stream_does_not_stop_the_run():
             raise BrokenPipeError
 
     show = cli.common._progress_printer(Broken(), every=0.0, tty=False)
-    res = toy().run(toy_scene(steps=60), progress=show)
+    res = runner.run_method(toy(), toy_scene(steps=60), progress=show)
     assert res.steps == 60
 
 
 # --------------------------------------------------------------------------- 7. result.json, umask
 def test_result_json_says_which_rule_the_run_followed(tmp_path):
-    r = toy().run(toy_scene(steps=None, rtol=0.5, max_time=40.0), out=tmp_path / "a")
+    r = runner.run_method(toy(), toy_scene(steps=None, rtol=0.5, max_time=40.0), out=tmp_path / "a")
     d = json.loads((tmp_path / "a" / "result.json").read_text())
     assert d["stopping_rule"] == "until_steady" and d["stopped_because"].startswith("steady state")
     assert d["scene"]["until_steady"] is False          # the scene as given: neither steps nor time
-    assert toy().run(toy_scene(steps=20)).stopping_rule == "steps"
-    assert toy().run(toy_scene(steps=None, time=0.5)).stopping_rule == "time"
+    assert runner.run_method(toy(), toy_scene(steps=20)).stopping_rule == "steps"
+    assert runner.run_method(toy(), toy_scene(steps=None, time=0.5)).stopping_rule == "time"
     assert refsim.run(method="analytic").stopping_rule == "closed form"
     assert r.stopping_rule == "until_steady"
 

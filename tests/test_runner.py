@@ -2,6 +2,8 @@
 import numpy as np
 import pytest
 
+from refsim.runner import run_method
+
 import refsim
 from refsim import runner
 from refsim.simulation import DivergenceError, Simulation
@@ -16,7 +18,7 @@ def scene(**kw):
 
 
 def test_resume_is_bit_identical(tmp_path, monkeypatch):
-    ref = Toy().run(scene())
+    ref = run_method(Toy(), scene())
     run = runner.start_run(Toy(), scene())
     calls = {"n": 0}
     orig = Simulation.run
@@ -44,9 +46,9 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch):
 
 
 def test_fixed_time_and_steady_stop():
-    r = Toy().run(scene(steps=None, time=3.0))
+    r = run_method(Toy(), scene(steps=None, time=3.0))
     assert r.steps == int(np.ceil(3.0 / r.dt - 1e-9))
-    r = Toy().run(scene(steps=None, until_steady=True, rtol=0.5, max_time=20.0))
+    r = run_method(Toy(), scene(steps=None, until_steady=True, rtol=0.5, max_time=20.0))
     assert r.time <= 20.0 + r.dt and r.stopped_because
 
 
@@ -113,7 +115,7 @@ class ToyRelax(Toy):
 def test_steady_window_starts_after_min_time_and_spans_two_relaxation_times():
     """The average never reaches into the method's transient bound (min_time = 5) and a steady
     stop needs a window of at least tau = 3: a shorter one cannot show the slow mode's variance."""
-    r = ToyRelax().run(scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0))
+    r = run_method(ToyRelax(), scene(steps=None, until_steady=True, rtol=0.5, max_time=40.0))
     assert r.steady_from_time >= 5.0 - 1e-9
     assert r.stopped_because.startswith("steady state")
     assert r.time - r.steady_from_time >= 3.0

@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from refsim.runner import run_method
+
 import refsim
 import toys
 from refsim import analysis
@@ -58,7 +60,7 @@ def test_steady_stop_reports_an_error_within_rtol_of_v_av(rtol, steady):
     """
     sc = refsim.validate(refsim.Scene(method="toy", concentration=0.1, n_particles=400, seed=3,
                                       until_steady=True, rtol=rtol, max_time=50.0))
-    r = Toy().run(sc)
+    r = run_method(Toy(), sc)
     rel = r.v_av_stderr / abs(r.v_av)
     assert np.isfinite(rel) and rel > 0
     if r.stopped_because.startswith("steady state"):

@@ -1,5 +1,5 @@
 """Built-in refsim plugin: the closed-form `analytic` method."""
-from refsim import hookimpl
+from refsim.hookspecs import hookimpl
 
 from .method import AnalyticMethod
 

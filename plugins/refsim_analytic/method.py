@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from refsim import theory
+import refsim.theory as theory
 from refsim.interfaces import Method
 from refsim.result import Result
 from refsim.scene import SceneError
@@ -92,5 +92,5 @@ class AnalyticMethod(Method):
 
 
 def _version():
-    from refsim import __version__
+    from refsim.version import __version__
     return __version__

@@ -5,7 +5,7 @@ rigid multisphere bodies (15), the heat of the shear flow is taken out by a Bere
 thermostat in a stripe at the left of the box (16); parameters (30)-(31) are scaled to
 the number of particles by (21)-(28) (:mod:`refsim_pd.params`).
 """
-from refsim import hookimpl
+from refsim.hookspecs import hookimpl
 
 from .method import PDMethod
 from .thermostat import StripeBerendsen

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 
-from refsim.channel import build_channel, set_flow_profile
+from refsim.channel import build_channel, check_disk_radius, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method, RunInfo
 from refsim.scene import SceneError
@@ -25,8 +25,6 @@ from . import params as P
 from .cost import COST_MODEL
 from .thermostat import StripeBerendsen
 
-#: Smallest proppant radius over a that still gives a two-ring multisphere disk (figure 1).
-MIN_R_OVER_A = 1.5
 #: Allowed centre-gap overlap of two disks (2R - distance), in units of a, before the divergence
 #: watch stops a run.  The outer rings are chains of members about a apart, so two disks interlock
 #: to a gap of -0.13 a at zero force, and the fluid pressure (a depletion force of a few f once no
@@ -127,13 +125,7 @@ class PDMethod(Method):
             raise SceneError(field, value, f"a time step at most {P.DT_MAX_OVER_TSTAR} t* = {limit:.4g} "
                              f"(t* = {p.t_star:.4g} at N = {p.n}); leap-frog on the PD fluid blows up at "
                              f"0.025 t* at kT = 1.5 D and at 0.0175 t* when 1.5 times hotter")
-        w = math.isqrt(p.n) * p.a0
-        has_disks = scene.concentration > 0 or bool(scene.proppant)
-        if has_disks and scene.radius_ratio * w < MIN_R_OVER_A * p.a:
-            raise SceneError("radius_ratio", scene.radius_ratio,
-                             f"R = radius_ratio * w >= {MIN_R_OVER_A} a = {MIN_R_OVER_A * p.a:.4g} for a multisphere "
-                             f"disk at N = {p.n} (R/a = {scene.radius_ratio * w / p.a:.3g}); use more particles "
-                             f"(R/a grows as sqrt N) or a larger radius_ratio")
+        check_disk_radius(scene, math.isqrt(p.n) * p.a0, p.a)
 
     def build(self, scene, rng):
         self.validate(scene)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from refsim import theory
+import refsim.theory as theory
 from refsim.theory import scale_pd
 
 #: Reference system of (30)-(31).

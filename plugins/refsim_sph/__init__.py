@@ -4,7 +4,7 @@ Density by summation (17) with the Lucy kernel (18), Tait/Monaghan pressure and 
 (19), core potential (20); walls of fixed particles; proppant as the core's rigid multisphere
 disks coupled by the spline force (14); the equilibration of section 4, cached on disk.
 """
-from refsim import hookimpl
+from refsim.hookspecs import hookimpl
 
 from .force import SPHForce
 from .method import SPHMethod

@@ -86,7 +86,7 @@ def cache_dir() -> Path | None:
 
 def cache_key(scene, par: dict, sph_options: dict, dt: float | None = None) -> str:
     """Hash of everything that determines the equilibrated configuration (``dt``: its step)."""
-    from refsim import __version__
+    from refsim.version import __version__
     keep = ("a", "m", "f", "a_cut", "B", "gamma", "eps_a2", "nu", "a_core", "f_core", "spline_cutoff",
             "p_target", "rho_nominal")
     d = dict(n=scene.n_particles, c=scene.concentration, seed=scene.seed, R=scene.radius_ratio,

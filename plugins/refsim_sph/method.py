@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from refsim.channel import build_channel, set_flow_profile
+from refsim.channel import build_channel, check_disk_radius, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method, RunInfo
 from refsim.scene import SceneError
@@ -224,13 +224,7 @@ class SPHMethod(Method):
         self.time_step(scene, par)
         n_side = int(round(math.sqrt(scene.n_particles)))
         w = n_side * par["a"]
-        if scene.concentration > 0 or scene.proppant:
-            R = scene.radius_ratio * w
-            if R < 1.5 * par["a"]:
-                n_min = int(math.ceil((1.5 / scene.radius_ratio) ** 2))   # R / a = (R / w) sqrt(N)
-                raise SceneError("n_particles", scene.n_particles,
-                                 f"a disk of R = {R:.3g} < 1.5 a = {1.5 * par['a']:.3g} cannot be built from "
-                                 f"two rings of members; use at least {n_min} particles or a larger radius_ratio")
+        check_disk_radius(scene, w, par["a"])
         mach = self.v_max(scene.replace(init="poiseuille"), par, w) / par["v_s"]
         if mach > 0.3:
             raise SceneError("body_force", scene.body_force,
@@ -304,6 +298,6 @@ class SPHMethod(Method):
 
 def _decay_time(tau, c):
     """Decay time of the suspension's slowest mode, bounded from above: ``tau / (1 + 2c)``."""
-    from refsim import theory
+    import refsim.theory as theory
     return tau / float(theory.einstein(c))
 

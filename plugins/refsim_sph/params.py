@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from refsim import theory
+import refsim.theory as theory
 
 N0 = 4.0e4
 A0, M0, F0 = 0.3, 0.09, 0.3

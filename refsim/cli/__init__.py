@@ -14,7 +14,7 @@ SUBCOMMANDS = (methods, run, sweep, fit, reproduce, bench, plot)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
+    from ..version import __version__
     p = _Parser(prog="refsim", description=(
         "Particle dynamics and SPH of a proppant suspension in a narrow channel "
         "(reference implementation)."))

@@ -11,7 +11,7 @@ def add_parser(sub) -> None:
         "Weighted least-squares fit of mu_s(c)/mu_s(0) = 1 + 2c + k c^3 per method (eq. 34 has k = 28.5); "
         "where body forces were swept, n and M of eq. (13) per (method, c). --export FILE.json also writes "
         "the fits as a versioned correlation (schema refsim.viscosity-correlation) and FILE.csv beside it; "
-        "load it with refsim.theory.load_correlation."))
+        "load it with refsim.load_correlation."))
     f.add_argument("sweep_dir", metavar="SWEEP_DIR")
     f.add_argument("--export", metavar="FILE.json", help="write the fitted correlation (JSON, plus FILE.csv) "
                    "for other codes; the folder must exist")
@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
 def cmd_fit(a) -> int:
     export = getattr(a, "export", None)
     if export is not None:  # a bad target is refused before any fit
-        from ..correlation import check_export_path
+        from ..export import check_export_path
         check_export_path(export)
     res = fit_sweep(a.sweep_dir)
     print("mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (eq. 34 of the paper: k = 28.5), at the placed concentrations")
@@ -41,10 +41,10 @@ def cmd_fit(a) -> int:
                 print(f"{head} n = {f['n']:.4g} +- {f['n_err']:.2g}, M = {f['M']:.4g} +- {f['M_err']:.2g} "
                       f"({f['points']} body forces, {'weighted' if f['weighted'] else 'unweighted'})")
     if export is not None:
-        from ..correlation import export as write_correlation
+        from ..export import export as write_correlation
         notes: list = []
         json_path, csv_path = write_correlation(a.sweep_dir, export, fits=res, notes=notes)
         for n in notes:
             print(f"note: {n}", file=sys.stderr)
-        print(f"wrote {json_path} and {csv_path} (load with refsim.theory.load_correlation)")
+        print(f"wrote {json_path} and {csv_path} (load with refsim.load_correlation)")
     return 0

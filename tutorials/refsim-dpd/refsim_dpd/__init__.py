@@ -5,7 +5,7 @@ A plugin is just a module with ``@refsim.hookimpl`` functions.  This one is adve
 installed copy is found by ``refsim methods``; in a notebook, ``refsim.registry.register(refsim_dpd)``
 does the same for the running session.
 """
-from refsim import hookimpl
+from refsim.hookspecs import hookimpl
 
 from .force import DPDForce, StepClock, dpd_forces_plain, pair_noise, splitmix64
 from .method import DPDMethod
