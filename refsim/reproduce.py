@@ -381,7 +381,7 @@ def powerlaw(p, out, stream=None, **executor):
     for n in p["powerlaw_indices"]:
         base = api.make_scene(method="sph", n_particles=N, carrier="power-law", behavior_index=n)
         par = get_method("sph").parameters(base)
-        M, g0 = float(f"{par['consistency']:.12g}"), par["g0"]
+        M, g0 = float(f"{par.consistency:.12g}"), par.g0
         forces = [float(f"{g0 * 2.0 ** (n * (k - (p['powerlaw_forces'] // 2))):.12g}")
                   for k in range(p["powerlaw_forces"])]
         folder = Path(out) / f"powerlaw_n{n:g}"

@@ -21,7 +21,7 @@ from test_sph import small_channel
 
 
 def power_law_force(par, n, M, gamma_0=1e-9, mu_max=1e9, **kw):
-    forces = make_forces(par, 0.99 * par["rho_nominal"], False, **kw)
+    forces = make_forces(par, 0.99 * par.rho_nominal, False, **kw)
     forces[0].power_law = {"n": n, "M": M, "gamma_0": gamma_0, "mu_max": mu_max}
     return forces
 
@@ -35,9 +35,9 @@ def test_shear_rate_is_exact_for_a_linear_flow_on_a_jittered_lattice(shear, stra
     s.v[:, 0] = shear * s.x[:, 1] + strain * s.x[:, 0]
     s.v[:, 1] = -strain * s.x[:, 1]
     forces = power_law_force(par, 0.6, 0.1)
-    sim = Simulation(s, ch.box, forces, LeapFrog(0.01), skin=0.3 * par["a"])
+    sim = Simulation(s, ch.box, forces, LeapFrog(0.01), skin=0.3 * par.a)
     sim.compute_forces()
-    h = par["a_cut"]
+    h = par.a_cut
     L = ch.box.lx
     inner = (s.x[:, 0] > h) & (s.x[:, 0] < L - h) & (s.x[:, 1] > h) & (s.x[:, 1] < L - h)
     assert inner.sum() > 300
@@ -53,9 +53,9 @@ def test_shear_rate_is_exact_for_a_linear_flow_on_a_jittered_lattice(shear, stra
 def test_power_law_carrier_conserves_momentum(seed, n, jitter):
     """Local viscosities enter (19) through the symmetric harmonic mean: momentum stays exact (1e-12)."""
     ch, par = small_channel(n=196, c=0.0, seed=seed, periodic=True, jitter=jitter)
-    forces = power_law_force(par, n, par["mu0"], gamma_0=1e-3, mu_max=50 * par["mu0"])
+    forces = power_law_force(par, n, par.mu0, gamma_0=1e-3, mu_max=50 * par.mu0)
     dt = 0.5 * min(P.dt_limits(par, proppant=False).values()) / 50
-    sim = Simulation(ch.state, ch.box, forces, LeapFrog(dt), skin=0.3 * par["a"])
+    sim = Simulation(ch.state, ch.box, forces, LeapFrog(dt), skin=0.3 * par.a)
     p0 = sim.momentum()
     scale = float(np.sum(ch.state.m[:, None] * np.abs(ch.state.v)))
     sim.run(30)
@@ -69,13 +69,13 @@ def test_time_step_follows_the_largest_local_viscosity():
     thin = base.replace(carrier="power-law", behavior_index=0.5)
     thick = base.replace(carrier="power-law", behavior_index=1.4)
     par = m.parameters(thin)
-    assert par["mu_max"] == pytest.approx(par["consistency"] * par["shear_floor"] ** (0.5 - 1), rel=1e-12)
-    assert par["mu_wall"] == pytest.approx(par["mu0"], rel=1e-12)       # the wall-matched default M
+    assert par.mu_max == pytest.approx(par.consistency * par.shear_floor ** (0.5 - 1), rel=1e-12)
+    assert par.mu_wall == pytest.approx(par.mu0, rel=1e-12)       # the wall-matched default M
     dt, lim = m.time_step(thin)
-    assert lim["viscous"] == pytest.approx(P.CFL_VISCOUS * par["h_eff"] ** 2 * par["rho_nominal"] / par["mu_max"])
+    assert lim["viscous"] == pytest.approx(P.CFL_VISCOUS * par.h_eff ** 2 * par.rho_nominal / par.mu_max)
     assert dt == min(lim.values()) < m.time_step(base)[0]
     par14 = m.parameters(thick)
-    assert par14["mu_max"] == pytest.approx(par14["consistency"] * (3 * par14["wall_shear_rate"]) ** 0.4, rel=1e-12)
+    assert par14.mu_max == pytest.approx(par14.consistency * (3 * par14.wall_shear_rate) ** 0.4, rel=1e-12)
 
 
 def test_carrier_fields_are_validated(tmp_path, capsys):
@@ -133,7 +133,7 @@ def test_fit_13_recovers_n_and_M_of_the_carrier(tmp_cache):
     for g in 2e-4 * 2.0 ** (n * (np.arange(4) - 2)):
         if M is None:
             M = get_method("sph").parameters(refsim.make_scene(method="sph", n_particles=900, carrier="power-law",
-                                                               behavior_index=n, body_force=2e-4))["consistency"]
+                                                               behavior_index=n, body_force=2e-4)).consistency
         r = refsim.run(method="sph", n_particles=900, carrier="power-law", behavior_index=n, consistency=M,
                        body_force=g)
         f_p.append(r.f_p)

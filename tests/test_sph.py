@@ -34,11 +34,11 @@ def small_channel(n=144, c=0.1, seed=3, periodic=False, radius_ratio=0.2, jitter
     """A small channel with proppant, jittered fluid, random fluid and body velocities."""
     rng = np.random.default_rng(seed)
     par = P.sph_parameters(n)
-    ch = build_channel(n_particles=n, concentration=c, spacing=par["a"], member_spacing=par["a"], mass=par["m"],
+    ch = build_channel(n_particles=n, concentration=c, spacing=par.a, member_spacing=par.a, mass=par.m,
                        rng=rng, radius_ratio=radius_ratio, periodic_y=periodic)
     s = ch.state
     fl = s.kind == FLUID
-    s.x[fl] += rng.uniform(-jitter, jitter, (fl.sum(), 2)) * par["a"]
+    s.x[fl] += rng.uniform(-jitter, jitter, (fl.sum(), 2)) * par.a
     ch.box.wrap(s.x)
     s.v[fl] = rng.normal(0.0, 0.05, (fl.sum(), 2))
     if ch.bodies is not None:
@@ -49,8 +49,8 @@ def small_channel(n=144, c=0.1, seed=3, periodic=False, radius_ratio=0.2, jitter
 
 
 def sph_kwargs(par, **kw):
-    d = dict(m=par["m"], h=par["a_cut"], rho0=0.99 * par["rho_nominal"], B=par["B"], nu=par["nu"],
-             eps_a2=par["eps_a2"], f_core=par["f"], a_core=par["a"])
+    d = dict(m=par.m, h=par.a_cut, rho0=0.99 * par.rho_nominal, B=par.B, nu=par.nu,
+             eps_a2=par.eps_a2, f_core=par.f, a_core=par.a)
     d.update(kw)
     return d
 
@@ -144,7 +144,7 @@ def test_fast_sph_equals_the_plain_loops(opts, periodic, chunk, monkeypatch):
     omega = np.zeros(s.n)
     if ch.bodies is not None:
         omega[ch.bodies.members] = ch.bodies.omega[ch.bodies.owner]
-    sim = Simulation(s, ch.box, [f], LeapFrog(0.01), bodies=ch.bodies, skin=0.3 * par["a"])
+    sim = Simulation(s, ch.box, [f], LeapFrog(0.01), bodies=ch.bodies, skin=0.3 * par.a)
     sim.compute_forces()
     F, rho, _p = sph_forces_plain(s.x, s.v, s.kind, ch.box, wall_self_density=f.wall_self_density,
                                   fixed=s.fixed, body=s.body, omega=omega, **kw)
@@ -190,10 +190,10 @@ def test_total_momentum_conserved_in_a_periodic_box(seed, n, c, jitter, shear):
     # Fully periodic box (no walls), no body force: SPH + core + spline contacts + rigid disks;
     # total momentum after 40 steps equals the initial one to 1e-12 of sum |m v| (round-off)
     ch, par = small_channel(n=n, c=c, seed=seed, periodic=True, radius_ratio=0.15, jitter=jitter)
-    forces = make_forces(par, 0.99 * par["rho_nominal"], ch.bodies is not None, bodies=ch.bodies,
+    forces = make_forces(par, 0.99 * par.rho_nominal, ch.bodies is not None, bodies=ch.bodies,
                          members="boundary", shear_correction=shear)
     dt = 0.5 * min(P.dt_limits(par, proppant=True).values())
-    sim = Simulation(ch.state, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, skin=0.3 * par["a"])
+    sim = Simulation(ch.state, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, skin=0.3 * par.a)
     sim.watch_every = 10**9
     # the jittered lattice can start a fluid particle deep in a member's contact (14): sub-step where
     # the local bound says so (found by Hypothesis: seed 2147483646, n 100, c 0.15, jitter 0.19 gave
@@ -209,16 +209,16 @@ def test_total_momentum_conserved_in_a_periodic_box(seed, n, c, jitter, shear):
 # --------------------------------------------------------------------------- parameters, dt
 def test_parameters_at_n0_and_their_scaling():
     p = P.sph_parameters(40000)
-    assert p["a"] == pytest.approx(0.3) and p["m"] == pytest.approx(0.09) and p["rho_nominal"] == pytest.approx(1.0)
-    assert p["a_cut"] == pytest.approx(0.75) and p["v_s"] == pytest.approx(2.4495, abs=1e-4)
-    assert p["B"] == pytest.approx(6 / 7) and p["K"] == pytest.approx(6.0)
-    assert p["nu"] == pytest.approx(0.42253, abs=1e-5) and p["g0"] == pytest.approx(2e-4)
-    assert p["t_star"] == pytest.approx(0.7695, abs=1e-4) and p["dt_paper"] == pytest.approx(0.01539, abs=1e-5)
-    assert theory.reynolds(1.0, p["g0"], 60.0, p["mu0"]) == pytest.approx(30.2, abs=0.1)     # (27)
+    assert p.a == pytest.approx(0.3) and p.m == pytest.approx(0.09) and p.rho_nominal == pytest.approx(1.0)
+    assert p.a_cut == pytest.approx(0.75) and p.v_s == pytest.approx(2.4495, abs=1e-4)
+    assert p.B == pytest.approx(6 / 7) and p.K == pytest.approx(6.0)
+    assert p.nu == pytest.approx(0.42253, abs=1e-5) and p.g0 == pytest.approx(2e-4)
+    assert p.t_star == pytest.approx(0.7695, abs=1e-4) and p.dt_paper == pytest.approx(0.01539, abs=1e-5)
+    assert theory.reynolds(1.0, p.g0, 60.0, p.mu0) == pytest.approx(30.2, abs=0.1)     # (27)
     q = P.sph_parameters(10000)                                                              # (21), (22)
-    assert q["a"] == pytest.approx(0.6) and q["m"] == pytest.approx(0.36) and q["f"] == pytest.approx(0.6)
-    assert q["v_s"] == pytest.approx(p["v_s"]) and q["rho_nominal"] == pytest.approx(1.0)
-    assert q["nu"] == p["nu"] and q["g0"] == p["g0"] and q["t_star"] == pytest.approx(2 * p["t_star"])
+    assert q.a == pytest.approx(0.6) and q.m == pytest.approx(0.36) and q.f == pytest.approx(0.6)
+    assert q.v_s == pytest.approx(p.v_s) and q.rho_nominal == pytest.approx(1.0)
+    assert q.nu == p.nu and q.g0 == p.g0 and q.t_star == pytest.approx(2 * p.t_star)
 
 
 def test_default_time_step_is_the_smallest_stability_limit():
@@ -232,7 +232,7 @@ def test_default_time_step_is_the_smallest_stability_limit():
     # the paper's dt = 0.02 t* is allowed, about 2.3 times below the default at N = 2500
     sc = scene(n_particles=2500, dt_factor=0.02)
     dt, _ = m.time_step(sc)
-    assert dt == pytest.approx(0.02 * P.sph_parameters(2500)["t_star"])
+    assert dt == pytest.approx(0.02 * P.sph_parameters(2500).t_star)
 
 
 @pytest.mark.parametrize("field,value", [("dt", 1.0), ("dt_factor", 0.5)])
@@ -308,7 +308,7 @@ def test_start_profiles(init, short_equilibration):
 def test_density_check_flags_a_void():
     ch, par = small_channel(n=144, c=0.0, jitter=0.0)
     f = SPHForce(**sph_kwargs(par))
-    sim = Simulation(ch.state, ch.box, [f], LeapFrog(0.01), skin=0.3 * par["a"])
+    sim = Simulation(ch.state, ch.box, [f], LeapFrog(0.01), skin=0.3 * par.a)
     sim.compute_forces()
     assert f.check(ch.state) is None
     f.rho0 = 3.0 * f.rho0             # every fluid particle now at rho/rho0 ~ 0.33
@@ -335,12 +335,12 @@ def test_equilibration_fills_the_voids_at_the_target_pressure(tmp_cache):
     from scipy.spatial import cKDTree
     sc = scene(n_particles=1600, concentration=0.15, seed=4)
     par = P.sph_parameters(1600)
-    ch = build_channel(n_particles=1600, concentration=0.15, spacing=par["a"], member_spacing=par["a"],
-                       mass=par["m"], rng=np.random.default_rng(4))
-    forces = make_forces(par, par["rho_nominal"], True, bodies=ch.bodies, **SPHMethod.sph_options)
+    ch = build_channel(n_particles=1600, concentration=0.15, spacing=par.a, member_spacing=par.a,
+                       mass=par.m, rng=np.random.default_rng(4))
+    forces = make_forces(par, par.rho_nominal, True, bodies=ch.bodies, **SPHMethod.sph_options)
 
     def largest_void():
-        a, w = par["a"], ch.w
+        a, w = par.a, ch.w
         g = np.arange(0, w, a / 4) + a / 8
         X, Y = np.meshgrid(g, g)
         pts = np.column_stack([X.ravel(), Y.ravel()])
@@ -361,7 +361,7 @@ def test_equilibration_fills_the_voids_at_the_target_pressure(tmp_cache):
     assert np.all(np.abs(rr - 1.07 ** (1 / 7)) < 0.02) and rr.std() < 0.005
     after = largest_void()
     assert after < before and after < 0.9
-    assert ch.bodies.min_gap(ch.box)[0] > -0.5 * par["a"]
+    assert ch.bodies.min_gap(ch.box)[0] > -0.5 * par.a
     assert np.all(ch.state.v == 0)
 
 
@@ -412,14 +412,14 @@ def test_c0_steady_profile_is_poiseuille_with_the_prescribed_viscosity():
     res = refsim.run(method="sph", n_particles=900, time=1300.0, n_layers=15)
     par, w = res.parameters, res.channel_width
     y, v = np.array(res.profile["y"]), np.array(res.profile["v"])
-    vm = par["g0"] * w * w / (8 * par["nu"])
+    vm = par.g0 * w * w / (8 * par.nu)
     vex = _layer_exact(w, len(y), vm)
     assert np.sqrt(np.mean((v - vex) ** 2)) < 0.003 * vm
     assert np.abs(v - vex).max() < 0.005 * vm
-    assert res.mu_eff == pytest.approx(par["mu0"], rel=0.005)
+    assert res.mu_eff == pytest.approx(par.mu0, rel=0.005)
     fit = analysis.fit_parabola(y - w / 2, v)
-    assert abs(fit.zeros[0] + w / 2) < 0.05 * par["a"] and abs(fit.zeros[1] - w / 2) < 0.05 * par["a"]
-    assert res.hydrodynamic_width == pytest.approx(w, abs=0.1 * par["a"])
+    assert abs(fit.zeros[0] + w / 2) < 0.05 * par.a and abs(fit.zeros[1] - w / 2) < 0.05 * par.a
+    assert res.hydrodynamic_width == pytest.approx(w, abs=0.1 * par.a)
 
 
 @pytest.mark.slow
@@ -462,7 +462,7 @@ def test_forces_do_not_depend_on_the_pair_order(opts):
     s = ch.state
     f = SPHForce(**sph_kwargs(par, **opts))
     f.bodies = ch.bodies
-    sim = Simulation(s, ch.box, [f], LeapFrog(0.01), bodies=ch.bodies, skin=0.3 * par["a"])
+    sim = Simulation(s, ch.box, [f], LeapFrog(0.01), bodies=ch.bodies, skin=0.3 * par.a)
     sim.compute_forces()
     ref, pe_ref = s.f.copy(), sim.potential_energy
     built = sim.nlist.pairs

@@ -8,6 +8,8 @@ shows where the viscous limit sets dt (N >~ 1.4e4 at the paper's viscosity).  At
 regime is reached with five times the viscosity (the ratio of the viscous to the sound limit then is
 that of N = 4e4), which makes the regression test cheap.
 """
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -26,9 +28,7 @@ def viscous_small_n(monkeypatch, tmp_path):
 
     def five_nu(n, body_force=None):
         p = orig(n, body_force)
-        p["nu"] *= 5.0
-        p["mu0"] *= 5.0
-        return p
+        return replace(p, nu=p.nu * 5.0, mu0=p.mu0 * 5.0)
     monkeypatch.setattr(P, "sph_parameters", five_nu)
 
     def build(seed, cfl=None, check=True):

@@ -13,7 +13,7 @@ def test_start_mu_rel_sets_the_start_profile_and_the_transient_bound():
     base = refsim.make_scene(method="sph", concentration=0.3, n_particles=1600, init="suspension")
     given = base.replace(start_mu_rel=2.5)
     par = m.parameters(base)
-    w = 40 * par["a"]
+    w = 40 * par.a
     pure = m.v_max(base.replace(init="poiseuille"), par, w)
     assert m.v_max(given, par, w) == pytest.approx(pure / 2.5, rel=1e-14)
     assert m.v_max(base, par, w) == pytest.approx(pure / refsim.theory.fit34(0.3), rel=1e-14)

@@ -49,10 +49,10 @@ class AnalyticMethod(Method):
         t0 = time.perf_counter()
         n_side = int(round(np.sqrt(scene.n_particles)))
         par = sph_parameters(scene.n_particles, scene.body_force)      # (30), (32) scaled by (21)-(22)
-        a0, g0, rho_f = par["a"], par["g0"], par["rho_nominal"]
+        a0, g0, rho_f = par.a, par.g0, par.rho_nominal
         w = n_side * a0
         f_p = rho_f * g0                      # rho_s g is held fixed at every c (section 4)
-        mu0 = par["mu0"]
+        mu0 = par.mu0
         self.validate(scene)
         n = float(scene.behavior_index) if scene.carrier == "power-law" else 1.0
         if scene.carrier == "power-law":
@@ -82,7 +82,7 @@ class AnalyticMethod(Method):
             refsim_version=_version(), hydrodynamic_width=float(w), v_max=vm,
             concentration_requested=float(scene.concentration), stopped_because="closed form",
             scene=scene.to_dict(),
-            parameters={"nu": par["nu"], "rho_f": rho_f, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
+            parameters={"nu": par.nu, "rho_f": rho_f, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
                         "viscosity_model": scene.viscosity_model, "carrier": scene.carrier,
                         "behavior_index": n, "consistency": mu},
         )

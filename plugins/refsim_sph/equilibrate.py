@@ -84,14 +84,14 @@ def cache_dir() -> Path | None:
     return base / "sph"
 
 
-def cache_key(scene, par: dict, sph_options: dict, dt: float | None = None) -> str:
+def cache_key(scene, par, sph_options: dict, dt: float | None = None) -> str:
     """Hash of everything that determines the equilibrated configuration (``dt``: its step)."""
     from refsim.version import __version__
     keep = ("a", "m", "f", "a_cut", "B", "gamma", "eps_a2", "nu", "a_core", "f_core", "spline_cutoff",
             "p_target", "rho_nominal")
     d = dict(n=scene.n_particles, c=scene.concentration, seed=scene.seed, R=scene.radius_ratio,
              rho_p=scene.density_ratio, proppant=[list(map(float, p)) for p in scene.proppant or ()],
-             par={k: float(par[k]) for k in keep}, opts={k: sph_options[k] for k in sorted(sph_options)},
+             par={k: float(getattr(par, k)) for k in keep}, opts={k: sph_options[k] for k in sorted(sph_options)},
              schedule=[EQ_VERSION, COMPRESSION, COMPRESS, RAMP, HOLD, DAMP, DT_FRACTION], version=__version__,
              dt=None if dt is None else repr(float(dt)))
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:24]
@@ -101,7 +101,7 @@ def _mean_pressure(sph, state) -> float:
     return sph.fluid_pressure(state)
 
 
-def equilibrate(ch, forces, par: dict, dt: float, progress=None) -> dict:
+def equilibrate(ch, forces, par, dt: float, progress=None) -> dict:
     """Run the equilibration of section 4 on channel ``ch`` in place; return its statistics.
 
     Parameters
@@ -123,15 +123,15 @@ def equilibrate(ch, forces, par: dict, dt: float, progress=None) -> dict:
         bodies.vel[:] = 0.0
         bodies.omega[:] = 0.0
         bodies.place(st, ch.box)
-    sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=bodies, body_force=0.0, skin=SKIN * par["a"])
-    sim.y_bounds, sim.overlap_tolerance = ch.y_bounds, 0.5 * par["a"]
-    sim.speed_limit = 5.0 * par["v_s"]
-    t_cross = par["a_cut"] / par["v_s"]
+    sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=bodies, body_force=0.0, skin=SKIN * par.a)
+    sim.y_bounds, sim.overlap_tolerance = ch.y_bounds, 0.5 * par.a
+    sim.speed_limit = 5.0 * par.v_s
+    t_cross = par.a_cut / par.v_s
     damp = math.exp(-dt / (DAMP * t_cross))
     free = sim.free_idx
     fl = st.kind == FLUID
-    p_target = par["p_target"]
-    rho_nom = par["rho_nominal"]
+    p_target = par.p_target
+    rho_nom = par.rho_nominal
 
     def step():
         sim.step()
@@ -266,7 +266,7 @@ def evict(folder, keep: str | None = None, max_entries: int | None = None, max_b
     return removed
 
 
-def equilibrated(ch, forces, par: dict, scene, dt_max: float, sph_options: dict | None = None) -> dict:
+def equilibrated(ch, forces, par, scene, dt_max: float, sph_options: dict | None = None) -> dict:
     """Equilibrate ``ch`` (or load the verified cached result for this configuration); return statistics."""
     sph_options = dict(sph_options or {})
     folder = cache_dir()

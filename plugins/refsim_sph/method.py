@@ -37,6 +37,7 @@ Departures from a literal reading of the paper, each measured (numbers in the do
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -60,7 +61,7 @@ STABILITY_EVERY = 5
 V0_OVER_VS = 0.0
 
 
-def make_forces(par: dict, rho0: float, proppant: bool, bodies=None, **sph_options):
+def make_forces(par: P.SPHParameters, rho0: float, proppant: bool, bodies=None, **sph_options):
     """The force models of a scene: SPH (+ spline proppant-fluid and proppant-proppant at c > 0).
 
     ``bodies`` (the scene's RigidBodies) is handed to the SPH force for the rotation term of the
@@ -68,21 +69,21 @@ def make_forces(par: dict, rho0: float, proppant: bool, bodies=None, **sph_optio
     opts = dict(sph_options)
     if not proppant:
         opts["members"] = "none"
-    sph = SPHForce(m=par["m"], h=par["a_cut"], rho0=rho0, B=par["B"], gamma=par["gamma"], nu=par["nu"],
-                   eps_a2=par["eps_a2"], f_core=par["f_core"], a_core=par["a_core"], **opts)
+    sph = SPHForce(m=par.m, h=par.a_cut, rho0=rho0, B=par.B, gamma=par.gamma, nu=par.nu,
+                   eps_a2=par.eps_a2, f_core=par.f_core, a_core=par.a_core, **opts)
     sph.bodies = bodies
-    if "behavior_index" in par:
-        sph.power_law = {"n": par["behavior_index"], "M": par["consistency"], "gamma_0": par["shear_floor"],
-                         "mu_max": par["mu_max"]}
+    if par.power_law:
+        sph.power_law = {"n": par.behavior_index, "M": par.consistency, "gamma_0": par.shear_floor,
+                         "mu_max": par.mu_max}
     forces = [sph]
     if proppant:
         contact = ((FLUID, PROPPANT), (PROPPANT, WALL))
-        if par["spline_cutoff"] <= par["a"]:      # one truncated (14) for every proppant contact
-            forces.append(SplineForce(a=par["a"], f=par["f"], cutoff=par["a"],
+        if par.spline_cutoff <= par.a:      # one truncated (14) for every proppant contact
+            forces.append(SplineForce(a=par.a, f=par.f, cutoff=par.a,
                                       kinds=contact + ((PROPPANT, PROPPANT),)))
         else:
-            forces.append(SplineForce(a=par["a"], f=par["f"], cutoff=par["spline_cutoff"], kinds=contact))
-            forces.append(SplineForce(a=par["a"], f=par["f"], cutoff=par["a"], kinds=((PROPPANT, PROPPANT),)))
+            forces.append(SplineForce(a=par.a, f=par.f, cutoff=par.spline_cutoff, kinds=contact))
+            forces.append(SplineForce(a=par.a, f=par.f, cutoff=par.a, kinds=((PROPPANT, PROPPANT),)))
     return forces
 
 
@@ -129,8 +130,8 @@ class SPHMethod(Method):
         for a power-law carrier."""
         par = P.sph_parameters(scene.n_particles, scene.body_force)
         if scene.carrier == "power-law":
-            w = int(round(math.sqrt(scene.n_particles))) * par["a"]
-            par.update(P.power_law_parameters(par, w, scene.behavior_index, scene.consistency))
+            w = int(round(math.sqrt(scene.n_particles))) * par.a
+            par = replace(par, **P.power_law_parameters(par, w, scene.behavior_index, scene.consistency))
         return par
 
     @staticmethod
@@ -138,12 +139,12 @@ class SPHMethod(Method):
         """Start centre-line velocity for ``scene.init``."""
         if scene.init == "rest":
             return 0.0
-        if "behavior_index" in par:         # power-law carrier: (9) with its n and M
+        if par.power_law:                   # power-law carrier: (9) with its n and M
             from refsim import theory
-            vm = float(theory.v_max(par["rho_nominal"] * par["g0"], w, par["consistency"], par["behavior_index"])) \
-                if par["g0"] > 0 else 0.0
+            vm = float(theory.v_max(par.rho_nominal * par.g0, w, par.consistency, par.behavior_index)) \
+                if par.g0 > 0 else 0.0
         else:
-            vm = par["g0"] * w * w / (8.0 * par["nu"])
+            vm = par.g0 * w * w / (8.0 * par.nu)
         if scene.init == "suspension" and scene.concentration > 0:
             from refsim import theory
             vm /= theory.start_relative_viscosity(scene, scene.concentration)
@@ -202,19 +203,19 @@ class SPHMethod(Method):
         """``(dt, limits)`` for ``scene``; raises SceneError if a given dt exceeds the limits."""
         par = par or self.parameters(scene)
         n_side = int(round(math.sqrt(scene.n_particles)))
-        w = n_side * par["a"]
+        w = n_side * par.a
         vmax = max(self.v_max(scene.replace(init="poiseuille", start_mu_rel=None), par, w), 0.0)
         lim = P.dt_limits(par, proppant=scene.concentration > 0 or bool(scene.proppant), v_max=vmax)
         dt_max = min(lim.values())
         if scene.dt is not None:
             dt, field, value = scene.dt, "dt", scene.dt
         elif scene.dt_factor is not None:
-            dt, field, value = scene.dt_factor * par["t_star"], "dt_factor", scene.dt_factor
+            dt, field, value = scene.dt_factor * par.t_star, "dt_factor", scene.dt_factor
         else:
             return self.SAFETY * dt_max, lim
         if dt > dt_max * (1 + 1e-12):
             desc = ", ".join(f"{k} {v:.4g}" for k, v in lim.items())
-            allowed = (f"dt <= {dt_max:.4g} (= {dt_max / par['t_star']:.4g} t*, t* = {par['t_star']:.4g}) at "
+            allowed = (f"dt <= {dt_max:.4g} (= {dt_max / par.t_star:.4g} t*, t* = {par.t_star:.4g}) at "
                        f"N = {scene.n_particles}; limits: {desc}")
             raise SceneError(field, value, allowed)
         return float(dt), lim
@@ -223,9 +224,9 @@ class SPHMethod(Method):
         par = self.parameters(scene)
         self.time_step(scene, par)
         n_side = int(round(math.sqrt(scene.n_particles)))
-        w = n_side * par["a"]
-        check_disk_radius(scene, w, par["a"])
-        mach = self.v_max(scene.replace(init="poiseuille"), par, w) / par["v_s"]
+        w = n_side * par.a
+        check_disk_radius(scene, w, par.a)
+        mach = self.v_max(scene.replace(init="poiseuille"), par, w) / par.v_s
         if mach > 0.3:
             raise SceneError("body_force", scene.body_force,
                              f"a Mach number v_max / v_s <= 0.3 (weakly compressible SPH); got {mach:.3g}")
@@ -235,11 +236,11 @@ class SPHMethod(Method):
         self.validate(scene)
         par = self.parameters(scene)
         dt, lim = self.time_step(scene, par)
-        ch = build_channel(n_particles=scene.n_particles, concentration=scene.concentration, spacing=par["a"],
-                           member_spacing=par["a"], mass=par["m"], rng=rng, radius_ratio=scene.radius_ratio,
+        ch = build_channel(n_particles=scene.n_particles, concentration=scene.concentration, spacing=par.a,
+                           member_spacing=par.a, mass=par.m, rng=rng, radius_ratio=scene.radius_ratio,
                            density_ratio=scene.density_ratio, proppant=scene.proppant)
         has_p = ch.bodies is not None
-        forces = make_forces(par, par["rho_nominal"], has_p, bodies=ch.bodies, **self.sph_options)
+        forces = make_forces(par, par.rho_nominal, has_p, bodies=ch.bodies, **self.sph_options)
         sph = forces[0]
         sph.prepare(ch.state, ch.box)
         info_eq = {}
@@ -247,48 +248,48 @@ class SPHMethod(Method):
             info_eq = equilibrated(ch, forces, par, scene, dt_max=min(lim.values()),
                                    sph_options=self.sph_options)
             sph.rho0 = info_eq["rho0"]
-        g = par["g0"] * ch.rho_f / ch.rho_s
+        g = par.g0 * ch.rho_f / ch.rho_s
         st = ch.state
         st.v[:] = 0.0
         sim = Simulation(st, ch.box, forces, LeapFrog(dt), bodies=ch.bodies, body_force=g,
-                         skin=SKIN * par["a"], rng=rng)
+                         skin=SKIN * par.a, rng=rng)
         sim.compute_forces()
         rho_fl = sph.rho[st.kind == FLUID]
-        sph.rho0 = rho0_for_pressure(rho_fl, par["B"], par["gamma"], par["p_run"])
+        sph.rho0 = rho0_for_pressure(rho_fl, par.B, par.gamma, par.p_run)
         rho_mean = float(np.mean(rho_fl))
-        sph.nu = par["mu0"] / rho_mean
+        sph.nu = par.mu0 / rho_mean
         sim.needs_forces = True
         w = ch.w
         vm = self.v_max(scene, par, w)
         if vm:
-            set_flow_profile(ch, vm, par.get("behavior_index", 1.0))
+            set_flow_profile(ch, vm, par.behavior_index if par.power_law else 1.0)
         if V0_OVER_VS:
             fl = np.nonzero(st.kind == FLUID)[0]
-            st.v[fl] += rng.uniform(-1, 1, (len(fl), 2)) * V0_OVER_VS * par["v_s"]
+            st.v[fl] += rng.uniform(-1, 1, (len(fl), 2)) * V0_OVER_VS * par.v_s
         tau = P.viscous_time(par, w)
         t_min, t_max = self.run_times(scene, tau, has_p)
-        par_out = dict(par)
+        par_out = par.as_dict()
         par_out.update({("eq_rho0" if k == "rho0" else k): v for k, v in info_eq.items()})
         par_out.update(dt=dt, dt_limits=lim, rho0=sph.rho0, rho_fluid_mean=rho_mean, nu_sph=sph.nu, g=g,
                        v_max_start=vm, viscous_time=tau, wall_pressure=sph.wall_pressure,
                        wall_velocity=sph.wall_velocity,
-                       members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par["a"],
-                       reynolds=ch.rho_f ** 2 * par["g0"] * w ** 3 / (8 * par["mu0"] ** 2),
-                       mach=self.v_max(scene.replace(init="poiseuille"), par, w) / par["v_s"])
+                       members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par.a,
+                       reynolds=ch.rho_f ** 2 * par.g0 * w ** 3 / (8 * par.mu0 ** 2),
+                       mach=self.v_max(scene.replace(init="poiseuille"), par, w) / par.v_s)
         sim.info = RunInfo(
             channel_width=w,
             channel_width_definition=("w = n a0, the planes half a spacing outside the outer fluid rows "
                                       "(midway between the last fluid row and the first wall row); the "
                                       "mirrored wall velocities put the SPH no-slip condition there"),
-            f_p=ch.rho_f * par["g0"], density=ch.rho_s, concentration=ch.concentration,
+            f_p=ch.rho_f * par.g0, density=ch.rho_s, concentration=ch.concentration,
             n_proppant=ch.n_proppant, default_max_time=t_max, min_time=t_min, sample_every=1, profile_every=5,
             # the fluid alone is deterministic and laminar: no fluctuating slow mode to sample
             relaxation_time=_decay_time(tau, ch.concentration) if ch.bodies is not None else None,
-            y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par["a"], parameters=par_out,
+            y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par.a, parameters=par_out,
         )
         sim.y_bounds, sim.overlap_tolerance = sim.info.y_bounds, sim.info.overlap_tolerance
-        sim.speed_limit = 5.0 * par["v_s"]
-        if has_p or "behavior_index" in par:
+        sim.speed_limit = 5.0 * par.v_s
+        if has_p or par.power_law:
             # fluid between disks is damped and held more stiffly than dt_limits assume: check
             # the local leap-frog bound every few steps and sub-step where it is crossed
             sim.stability_every = STABILITY_EVERY

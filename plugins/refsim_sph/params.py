@@ -18,6 +18,7 @@ t* and the step shrink as ``sqrt(N0 / N)``.
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -75,12 +76,68 @@ def _scale(n_particles):
         return A0 * math.sqrt(r), M0 * r
 
 
-def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
+@dataclass(frozen=True)
+class SPHParameters:
+    """Every physical parameter of the SPH model at one N (:func:`sph_parameters`), in the form of
+    :class:`refsim_pd.params.PDParameters`: a frozen dataclass, reported through :meth:`as_dict`.
+
+    a, a0 : lattice spacing (30) scaled by (21); m, f : mass and force constant (30), (22);
+    a_cut, h_eff : kernel support 2.5 a (32) and the effective smoothing length a_cut / 2;
+    v_s, rho_nominal, B, K, gamma : sound speed sqrt(6 f a / m), m / a^2, the Monaghan equation of
+    state's B = rho v_s^2 / gamma and K = gamma B (19); eps, eps_a2 : the viscous term's epsilon (19)
+    and eps a^2; nu, mu0 : kinematic and dynamic viscosity (32); g0 : body force; t_star : (26);
+    a_core, f_core : the core potential (20); spline_cutoff : range of the proppant contacts (14);
+    p_target, p_run : mean pressure of the equilibration and of the run's start; dt_paper : 0.02 t*.
+    The power-law carrier (8) adds behavior_index n, consistency M and its regularisation
+    (:func:`power_law_parameters`); they are None for a Newtonian carrier.
+    """
+
+    a: float
+    a0: float
+    m: float
+    f: float
+    a_cut: float
+    h_eff: float
+    v_s: float
+    rho_nominal: float
+    B: float
+    K: float
+    gamma: float
+    eps: float
+    eps_a2: float
+    nu: float
+    mu0: float
+    g0: float
+    t_star: float
+    a_core: float
+    f_core: float
+    spline_cutoff: float
+    p_target: float
+    p_run: float
+    dt_paper: float
+    behavior_index: float | None = None
+    consistency: float | None = None
+    wall_shear_rate: float | None = None
+    shear_floor: float | None = None
+    shear_cap: float | None = None
+    mu_max: float | None = None
+    mu_wall: float | None = None
+    nu_max: float | None = None
+
+    @property
+    def power_law(self) -> bool:
+        """True for a power-law carrier (8)."""
+        return self.behavior_index is not None
+
+    def as_dict(self) -> dict:
+        """The parameters as ``result.json`` reports them (the power-law ones only for that carrier)."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def sph_parameters(n_particles: int, body_force: float | None = None) -> SPHParameters:
     """All physical parameters of the SPH model at ``n_particles`` lattice sites.
 
-    Returns a dict (reported as ``result.parameters``) with keys a, a0, m, f, a_cut, h_eff,
-    v_s, rho_nominal, B, K, gamma, eps, eps_a2, nu, mu0, g0, t_star, a_core, f_core,
-    spline_cutoff, p_target (equilibration), p_run (start of the run), dt_paper.
+    Returns an :class:`SPHParameters` (reported as ``result.parameters`` by its ``as_dict``).
     """
     a, m = _scale(n_particles)
     f = F0 * math.sqrt(N0 / n_particles)                # (22), as PD's f
@@ -91,10 +148,10 @@ def sph_parameters(n_particles: int, body_force: float | None = None) -> dict:
     nu = BETA * H_OVER_A * A0 * math.sqrt(6.0 * F0 * A0 / M0)   # fixed: 0.23 a_cut(N0) v_s
     t_star = theory.t_star(m, a, f)
     g0 = MG_OVER_F * F0 / M0 if body_force is None else float(body_force)
-    return dict(a=a, a0=a, m=m, f=f, a_cut=a_cut, h_eff=0.5 * a_cut, v_s=v_s, rho_nominal=rho_nom,
-                B=B, K=GAMMA * B, gamma=GAMMA, eps=EPS, eps_a2=EPS * a * a, nu=nu, mu0=nu * rho_nom,
-                g0=g0, t_star=t_star, a_core=a, f_core=f, spline_cutoff=SPLINE_CUTOFF * a,
-                p_target=P_TARGET * GAMMA * B, p_run=P_RUN * GAMMA * B, dt_paper=DT_OVER_TSTAR * t_star)
+    return SPHParameters(a=a, a0=a, m=m, f=f, a_cut=a_cut, h_eff=0.5 * a_cut, v_s=v_s, rho_nominal=rho_nom,
+                         B=B, K=GAMMA * B, gamma=GAMMA, eps=EPS, eps_a2=EPS * a * a, nu=nu, mu0=nu * rho_nom,
+                         g0=g0, t_star=t_star, a_core=a, f_core=f, spline_cutoff=SPLINE_CUTOFF * a,
+                         p_target=P_TARGET * GAMMA * B, p_run=P_RUN * GAMMA * B, dt_paper=DT_OVER_TSTAR * t_star)
 
 
 #: power-law carrier: the shear rate is regularised as ``sqrt(gamma_dot^2 + gamma_0^2)`` with
@@ -108,7 +165,7 @@ SHEAR_FLOOR = 0.01
 SHEAR_CAP = 3.0
 
 
-def power_law_parameters(par: dict, w: float, n: float, M: float | None) -> dict:
+def power_law_parameters(par: SPHParameters, w: float, n: float, M: float | None) -> dict:
     """Consistency, wall shear rate, regularisation and the largest viscosity of a power-law carrier.
 
     The wall stress of a channel flow is ``tau_w = f_p w / 2`` whatever the rheology (6); the default
@@ -118,20 +175,20 @@ def power_law_parameters(par: dict, w: float, n: float, M: float | None) -> dict
     ``M gamma_0^(n-1)`` for n < 1 and ``M (SHEAR_CAP gamma_w)^(n-1)`` for n > 1.
     """
     from refsim.theory import wall_matched_consistency
-    f_p = par["rho_nominal"] * par["g0"]
+    f_p = par.rho_nominal * par.g0
     tau_w = 0.5 * f_p * w
     if M is None:
-        M = float(wall_matched_consistency(par["mu0"], f_p, w, n)) if f_p > 0 else par["mu0"]
+        M = float(wall_matched_consistency(par.mu0, f_p, w, n)) if f_p > 0 else par.mu0
     gamma_w = (tau_w / M) ** (1.0 / n) if tau_w > 0 else 0.0
     gamma_0 = SHEAR_FLOOR * gamma_w if gamma_w > 0 else 1e-12
     mu_max = M * (gamma_0 ** (n - 1.0) if n < 1 else (SHEAR_CAP * gamma_w) ** (n - 1.0) if n > 1 else 1.0)
     return dict(behavior_index=float(n), consistency=float(M), wall_shear_rate=float(gamma_w),
                 shear_floor=float(gamma_0), shear_cap=float(SHEAR_CAP * gamma_w), mu_max=float(mu_max),
                 mu_wall=float(M * gamma_w ** (n - 1.0)) if gamma_w > 0 else float(M),
-                nu_max=float(mu_max / par["rho_nominal"]))
+                nu_max=float(mu_max / par.rho_nominal))
 
 
-def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
+def dt_limits(par: SPHParameters, proppant: bool = True, v_max: float = 0.0) -> dict:
     """Stability limits of the explicit step (each a maximal dt).
 
     ``sound``: ``0.4 h_eff / (v_s + v_max)`` (CFL); ``viscous``: ``0.1 h_eff^2 / nu`` (``nu_max``, the
@@ -141,16 +198,16 @@ def dt_limits(par: dict, proppant: bool = True, v_max: float = 0.0) -> dict:
     These hold for a regular neighbourhood; where contacts and viscosity add up beyond them
     (fluid squeezed between disks) the run sub-steps (:meth:`refsim.simulation.Simulation.stability`).
     """
-    h = par["h_eff"]
-    lim = {"sound": CFL_SOUND * h / (par["v_s"] + v_max),
-           "viscous": CFL_VISCOUS * h * h / par.get("nu_max", par["nu"]) if par["nu"] > 0 else math.inf,
-           "force": CFL_FORCE * math.sqrt(h / par["g0"]) if par["g0"] > 0 else math.inf}
+    h = par.h_eff
+    lim = {"sound": CFL_SOUND * h / (par.v_s + v_max),
+           "viscous": CFL_VISCOUS * h * h / (par.nu_max if par.power_law else par.nu) if par.nu > 0 else math.inf,
+           "force": CFL_FORCE * math.sqrt(h / par.g0) if par.g0 > 0 else math.inf}
     if proppant:
-        lim["contact"] = CONTACT * par["t_star"]
+        lim["contact"] = CONTACT * par.t_star
     return lim
 
 
-def viscous_time(par: dict, w: float) -> float:
+def viscous_time(par: SPHParameters, w: float) -> float:
     """Decay time of the slowest mode of the start-up flow, ``w^2 / (pi^2 nu)``.
 
     For a power-law carrier a perturbation diffuses with the tangent viscosity ``n mu(gamma_dot)``;
@@ -158,8 +215,8 @@ def viscous_time(par: dict, w: float) -> float:
     so ``w^2 / (pi^2 n nu)`` bounds the decay time (measured at N = 900: 1250 for n = 0.5 against the
     bound 1730).  For n > 1 the low-viscosity core is thin and the Newtonian time holds (measured:
     700 for n = 1.4 against 863)."""
-    tau = w * w / (math.pi ** 2 * par["nu"])
-    n = par.get("behavior_index", 1.0)
+    tau = w * w / (math.pi ** 2 * par.nu)
+    n = par.behavior_index if par.power_law else 1.0
     return tau / n if n < 1 else tau
 
 
