@@ -404,6 +404,40 @@ def mean_std_over_seeds(values):
     return SeedStats(mean, std, n)
 
 
+class SeedInterval(NamedTuple):
+    """Mean over independent seeds with its Student-t interval (:func:`interval_over_seeds`)."""
+    mean: float
+    std: float
+    lo: float
+    hi: float
+    runs: int
+
+
+def interval_over_seeds(values, confidence: float = 0.95, log: bool = False) -> SeedInterval:
+    """Mean, sample std and the two-sided Student-t interval of the mean of ``values`` (one per seed,
+    the seeds independent): ``mean +- t_{(1+confidence)/2, k-1} std / sqrt(k)``.  With ``log`` the
+    interval is formed for ln(values) and mapped back (a positive quantity such as M: the mean is
+    then the geometric mean).  One seed gives an infinite interval (no scatter to estimate)."""
+    v = np.asarray(values, dtype=float).ravel()
+    if v.size < 1 or not np.all(np.isfinite(v)):
+        raise ValueError(f"values must be at least one finite number, got {values!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+    if log:
+        if np.any(v <= 0):
+            raise ValueError("values must be > 0 for a log interval")
+        v = np.log(v)
+    k = v.size
+    mean = float(v.mean())
+    std = float(v.std(ddof=1)) if k > 1 else float("nan")
+    half = float(stats.t.ppf(0.5 + confidence / 2, k - 1) * std / math.sqrt(k)) if k > 1 else float("inf")
+    lo, hi = mean - half, mean + half
+    if log:
+        return SeedInterval(math.exp(mean), std, math.exp(lo) if math.isfinite(lo) else 0.0,
+                            math.exp(hi) if math.isfinite(hi) else float("inf"), k)
+    return SeedInterval(mean, std, lo, hi, k)
+
+
 class ResolutionFit(NamedTuple):
     """Extrapolation ``mu(R/a) = mu_inf + b (a/R)`` of :func:`fit_resolution`."""
     mu_inf: float

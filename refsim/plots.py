@@ -154,6 +154,35 @@ def power_law(profiles, fluxes, path, caption=None) -> None:
     save(fig, path, caption)
 
 
+def rheology(series, path, caption=None) -> None:
+    """Suspension rheology from (13): behaviour index n and relative consistency M / M_f against c,
+    each point the mean over seeds with its interval; n = 1 (Newtonian) and, for M / M_f, the fit (34)
+    and the 2D Einstein line (1).  ``series``: ``[(label, c, n, (n_lo, n_hi), M_rel, (M_lo, M_hi), colour,
+    marker)]`` with the interval bounds as arrays."""
+    from .theory import einstein as _einstein, fit34 as _fit34
+    fig, (a1, a2) = _figure(2, size=(5.2, 4.0))
+    cmax = max([0.5] + [float(np.max(s[1])) for s in series if len(s[1])])
+    a1.axhline(1.0, color="k", lw=1, label="n = 1 (Newtonian)")
+    c = np.linspace(0, cmax, 100)
+    a2.plot(c, _einstein(c, dim=2), "k-", lw=1, label="Einstein 2D (1)")
+    a2.plot(c, _fit34(c), "k--", lw=1, label="fit (34)")
+    for label, cc, n, (nlo, nhi), m, (mlo, mhi), col, mk in series:
+        cc, n, m = (np.asarray(x, float) for x in (cc, n, m))
+        a1.errorbar(cc, n, yerr=[n - np.asarray(nlo), np.asarray(nhi) - n], fmt=mk, ms=5, capsize=3, color=col,
+                    mfc="none", label=label)
+        a2.errorbar(cc, m, yerr=[m - np.asarray(mlo), np.asarray(mhi) - m], fmt=mk, ms=5, capsize=3, color=col,
+                    mfc="none", label=label)
+    lo = min([0.8] + [float(np.min(s[3][0])) for s in series if len(s[1])])
+    hi = max([1.2] + [float(np.max(s[3][1])) for s in series if len(s[1])])
+    a1.set(xlabel="proppant concentration c", ylabel="behaviour index n of (13)",
+           title="n(c): seed-by-seed fits, 95 % interval over seeds", ylim=(max(lo, 0.0) - 0.05, min(hi, 2.5) + 0.05))
+    a2.set(xlabel="proppant concentration c", ylabel=r"$M(c) / M_f$ (consistency of (13))", yscale="log",
+           title="M(c) relative to the carrier")
+    a1.legend(fontsize=7)
+    a2.legend(fontsize=7)
+    save(fig, path, caption)
+
+
 def nan_to_zero(x):
     """Error bars with NaN (one seed) drawn as none."""
     x = np.asarray(x, float)

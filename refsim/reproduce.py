@@ -47,6 +47,14 @@ PRESETS = {
         "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
         "powerlaw_forces": 4,          # body forces g0 2^(n (k - 2)), k = 0..3: v_av doubles each time
         "powerlaw_rtol": 0.01,         # the start-up transient left is rtol/4 of v_av
+        # beyond the paper: the rheology above c = 0.3, n and M of (13) over a decade of body forces
+        # (the method's default g times these factors), fitted seed by seed; N = 1024 has R/a = 1.6
+        "rheology_particles": 1024,
+        "rheology_concentrations": [0.0, 0.3, 0.4, 0.5],
+        "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
+        "rheology_seeds": 3,
+        "rheology_rtol": 0.08,
+        "rheology_carriers": [{"method": "pd"}, {"method": "sph"}],
     },
     "full": {  # the paper's sizes, (30): N = 4e4, 5 seeds; figure 7 also at 8e4
         "methods": ["pd", "sph"],
@@ -66,6 +74,13 @@ PRESETS = {
         "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
         "powerlaw_forces": 4,
         "powerlaw_rtol": 0.01,
+        "rheology_particles": 2500,
+        "rheology_concentrations": [0.0, 0.3, 0.35, 0.4, 0.45, 0.5],
+        "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
+        "rheology_seeds": 5,
+        "rheology_rtol": 0.03,
+        "rheology_carriers": [{"method": "pd"}, {"method": "sph"},
+                              {"method": "sph", "carrier": "power-law", "behavior_index": 0.5}],
     },
     "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
         "methods": ["pd", "sph"],
@@ -79,7 +94,7 @@ PRESETS = {
         "init": None,
     },
 }
-FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots", "powerlaw")
+FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots", "powerlaw", "rheology")
 FIRST_SEED = 0  # the seed of single-run panels (figures 2-4): sweeps use seeds 0..K-1
 def _name(m):
     return registry.label(m)
@@ -426,7 +441,92 @@ def powerlaw(p, out, stream=None, **executor):
     return table
 
 
-FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapshots": snapshots, "powerlaw": powerlaw}
+def _carrier_folder(entry) -> str:
+    name = f"rheology_{entry['method']}"
+    if entry.get("carrier", "newtonian") != "newtonian":
+        name += f"_{entry['carrier']}_n{entry['behavior_index']:g}"
+    return name
+
+
+def _default_body_force(method, n_particles, **carrier) -> float:
+    """The method's own body force per unit mass at N (what a scene without ``body_force`` gets):
+    f_p / rho_s of a one-step run at c = 0, where rho_s = rho_f."""
+    res = api.run(method=method, n_particles=n_particles, concentration=0.0, steps=1, **carrier)
+    return float(res.f_p / res.density)
+
+
+def rheology(p, out, stream=None, **executor):
+    """Beyond the paper: the suspension's rheology above c = 0.3.  For each entry of
+    ``rheology_carriers`` (a method, and for SPH optionally a power-law carrier) one sweep in
+    ``DIR/rheology_<method>[...]`` over ``rheology_concentrations`` x the method's default body force
+    times ``rheology_force_factors`` (a decade) x seeds; (13) fitted seed by seed
+    (:func:`refsim.summary.fits`), n(c) and M(c) with their 95 % intervals over seeds, the Peclet and
+    Reynolds numbers of the points.  Writes ``rheology.png`` and ``rheology.csv``."""
+    from .summary import fits
+    stream = stream or sys.stdout
+    failures = executor.pop("failures", None)
+    N = p["rheology_particles"]
+    run = {"rtol": p["rheology_rtol"]}
+    series, table = [], []
+    print(f"rheology (13), N = {N}: n and M fitted seed by seed over body forces g0 x "
+          f"{', '.join(f'{x:.3g}' for x in p['rheology_force_factors'])}; mean [95 % interval] over "
+          f"{p['rheology_seeds']} seeds", file=stream)
+    print(f"{'method':<22}{'c':>6}{'seeds':>6}{'n':>8}{'  n interval':<20}{'M/M_f':>9}{'  M/M_f interval':<22}"
+          f"{'Pe':>16}{'Re':>14}", file=stream)
+    for k, entry in enumerate(p["rheology_carriers"]):
+        m = entry["method"]
+        carrier = {key: v for key, v in entry.items() if key != "method"}
+        g0 = _default_body_force(m, N, **carrier)
+        forces = [float(f"{g0 * x:.12g}") for x in p["rheology_force_factors"]]
+        folder = Path(out) / _carrier_folder(entry)
+        try:
+            _sweep.sweep([m], p["rheology_concentrations"], p["rheology_seeds"], particles=[N], body_forces=forces,
+                         out=folder, **executor, **run, **carrier)
+        except _sweep.SweepError as exc:
+            if failures is None:
+                raise
+            failures.append(exc)
+        spec = _sweep.read_sweep(folder)
+        items = _sweep.results(folder, spec)
+        res = fits(spec, summary_rows(items, with_body_force=True), items=items)
+        entries = sorted((f for f in res["power_law"] if f.get("seeds")), key=lambda f: f["concentration"])
+        ref = next((f for f in entries if f["concentration"] == 0.0), None)
+        if ref is None:
+            continue
+        label = registry.label(m) + ("" if not carrier else f", power-law carrier n = {carrier['behavior_index']:g}")
+        cs, ns, nlo, nhi, ms, mlo, mhi = ([] for _ in range(7))
+        for f in entries:
+            m_rel, m_lo, m_hi = (f[key] / ref["M_seeds"] for key in ("M_seeds", "M_lo", "M_hi"))
+            pe, re_ = f.get("peclet_range"), f.get("reynolds_range")
+            pe_txt = "-" if not pe else "inf (athermal)" if pe[0] == math.inf else f"{pe[0]:.3g}-{pe[1]:.3g}"
+            re_txt = "-" if not re_ else f"{re_[0]:.3g}-{re_[1]:.3g}"
+            print(f"{label:<22}{f['concentration']:>6.3g}{f['seeds']:>6}{f['n_seeds']:>8.3f}"
+                  f"  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<2}{m_rel:>9.3f}  [{m_lo:.3f}, {m_hi:.3f}]{'':<4}"
+                  f"{pe_txt:>16}{re_txt:>14}", file=stream)
+            table.append((m, entry.get("carrier", "newtonian"), entry.get("behavior_index", 1.0), N,
+                          f["concentration"], f["seeds"], f["n_seeds"], f["n_lo"], f["n_hi"], f["M_seeds"], f["M_lo"],
+                          f["M_hi"], m_rel, m_lo, m_hi, *(pe or ("", "")), *(re_ or ("", ""))))
+            cs.append(f["concentration"])
+            ns.append(f["n_seeds"])
+            nlo.append(max(f["n_lo"], -1.0))
+            nhi.append(min(f["n_hi"], 5.0))
+            ms.append(m_rel)
+            mlo.append(m_lo)
+            mhi.append(m_hi)
+        series.append((label, cs, ns, (nlo, nhi), ms, (mlo, mhi), registry.color(m, k), "osd^v"[k % 5]))
+    if series:
+        plots.rheology(series, Path(out) / "rheology.png",
+                       f"Suspension rheology from (13), N = {N}, {p['rheology_seeds']} seeds per point"
+                       + (" - SOME RUNS FAILED" if failures else ""))
+    _write_csv(Path(out) / "rheology.csv", ["method", "carrier", "carrier_n", "n_particles", "concentration", "seeds",
+                                             "n", "n_lo", "n_hi", "M", "M_lo", "M_hi", "M_rel", "M_rel_lo",
+                                             "M_rel_hi", "peclet_min", "peclet_max", "reynolds_min",
+                                             "reynolds_max"], table)
+    return table
+
+
+FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapshots": snapshots, "powerlaw": powerlaw,
+                "rheology": rheology}
 
 
 def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, existing=False):

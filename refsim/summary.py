@@ -17,12 +17,13 @@ import sys
 
 import numpy as np
 
-from .analysis import fit_cubic, fit_power_law, mean_std_over_seeds
+from . import theory
+from .analysis import fit_cubic, fit_power_law, interval_over_seeds, mean_std_over_seeds
 from .storage import atomic_write_bytes
 
 COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
            "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
-           "c_placed", "channel_width", "f_p")
+           "c_placed", "channel_width", "f_p", "peclet", "reynolds")
 
 
 def _stats(x):
@@ -63,22 +64,45 @@ def summary_rows(items, with_body_force=False) -> list:
             row["c_placed"] = _stats([r.concentration for r in runs])[0]
             row["channel_width"] = _stats([r.channel_width for r in runs])[0]
             row["f_p"] = _stats([r.f_p for r in runs])[0]
+            # no disks (c = 0), no rotational Peclet number: None (an empty CSV cell)
+            row["peclet"] = float(np.mean([_peclet(r, ref) for r in runs])) if c > 0 and runs else None
+            row["reynolds"] = _stats([_reynolds(r) for r in runs])[0]
             if not with_body_force:
                 row.pop("body_force")
             rows.append(row)
     return rows
 
 
+def _peclet(r, mu_f) -> float:
+    """Rotational Peclet number of the disks of run ``r`` at the wall shear rate of its suspension
+    (:func:`refsim.theory.peclet`; kT from the method's parameters, none: athermal, inf)."""
+    try:
+        w, R = float(r.channel_width), float(r.scene["radius_ratio"]) * float(r.channel_width)
+        gamma_w = theory.wall_shear_rate(r.f_p, w, r.mu_eff)
+        return float(theory.peclet(gamma_w, R, mu_f, float(r.parameters.get("kT", 0.0))))
+    except (KeyError, TypeError, ValueError):
+        return float("nan")
+
+
+def _reynolds(r) -> float:
+    """Bulk Reynolds number rho_s v_av w / mu_eff of run ``r`` (inertia negligible well below 1 per disk:
+    the particle Reynolds number is this times (R / w)^2)."""
+    try:
+        return float(r.density * r.v_av * r.channel_width / r.mu_eff) if r.mu_eff > 0 else float("nan")
+    except (TypeError, ZeroDivisionError):
+        return float("nan")
+
+
 def write_csv(path, rows) -> None:
     """Write summary rows to ``path`` atomically (floats in full precision, a default body force as
-    ``default``)."""
+    ``default``, a value that does not exist, e.g. the Peclet number at c = 0, as an empty cell)."""
     cols = [c for c in COLUMNS if not rows or c in rows[0]]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (repr(float(v)) if isinstance(v, float) else ("default" if v is None else v))
-                    for k, v in r.items()})
+        w.writerow({k: (repr(float(v)) if isinstance(v, float) else
+                        ("default" if k == "body_force" else "") if v is None else v) for k, v in r.items()})
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
@@ -92,9 +116,16 @@ def print_summary(rows, stream=None) -> None:
               f"{r['mu_rel_std']:>9.4f}{r['mu_rel_err']:>9.4f}{r['mu_eff']:>11.5g}{r['v_av']:>11.5g}{g}", file=stream)
 
 
-def fits(spec: dict, rows: list) -> dict:
-    """The fits of ``refsim fit`` from a sweep's spec and its :func:`summary_rows` (with body force): ``{"cubic": [...], "power_law": [...]}`` (see :func:`refsim.analysis.fit_cubic`; the
-    power law (13) per (method, N, c) where body forces were swept, by :func:`refsim.analysis.fit_power_law`)."""
+def fits(spec: dict, rows: list, items=None, confidence: float = 0.95) -> dict:
+    """The fits of ``refsim fit`` from a sweep's spec and its :func:`summary_rows` (with body force):
+    ``{"cubic": [...], "power_law": [...]}``: the cubic (34) per (method, N, g)
+    (:func:`refsim.analysis.fit_cubic`) and, where body forces were swept, the power law (13) per
+    (method, N, c) (:func:`refsim.analysis.fit_power_law`) through the seed means, weighted by their
+    scatter.  Given the runs (``items``, ``[(scene_kwargs, Result)]``), each power-law entry also holds
+    the fit of every seed on its own (the same disk arrangement at every body force, so the seed's
+    arrangement drops out of its slope) and their mean with a Student-t interval at ``confidence``
+    over seeds (``n_seeds``, ``n_lo``, ``n_hi``, ``M_seeds``, ``M_lo``, ``M_hi``: M geometric), with the
+    range of Peclet and Reynolds numbers of its points."""
     cubic, power = [], []
     for m, n, g in itertools.product(spec["methods"], spec["particles"], spec["body_forces"]):
         sel = [r for r in rows if (r["method"], r["n_particles"], r["body_force"]) == (m, n, g)]
@@ -112,5 +143,38 @@ def fits(spec: dict, rows: list) -> dict:
                 entry.update(n=f.n, n_err=f.n_err, M=f.M, M_err=f.M_err, weighted=v_err is not None)
             except ValueError as exc:
                 entry.update(error=str(exc))
+            for key in ("peclet", "reynolds"):
+                vals = [r[key] for r in sel if r.get(key) is not None and not np.isnan(r[key])]
+                entry[f"{key}_range"] = (min(vals), max(vals)) if vals else None
+            if items is not None:
+                entry.update(_seed_fits([res for kw, res in items if res is not None and
+                                         (kw["method"], kw["n_particles"], kw["concentration"]) == (m, n, c)],
+                                        confidence))
             power.append(entry)
     return {"cubic": cubic, "power_law": power}
+
+
+def _seed_fits(runs, confidence) -> dict:
+    """(13) fitted seed by seed over the body forces of ``runs``, and the interval over seeds."""
+    by_seed: dict = {}
+    for r in runs:
+        by_seed.setdefault(int(r.seed), []).append(r)
+    ns, Ms = [], []
+    for seed in sorted(by_seed):
+        rs = by_seed[seed]
+        if len({r.f_p for r in rs}) < 2:
+            continue
+        v_err = np.array([r.v_av_stderr for r in rs])
+        try:
+            f = fit_power_law([r.f_p for r in rs], [r.v_av for r in rs], float(np.mean([r.channel_width for r in rs])),
+                              v_err=v_err if np.all(np.isfinite(v_err)) and np.all(v_err > 0) else None)
+        except ValueError:
+            continue
+        ns.append(f.n)
+        Ms.append(f.M)
+    if not ns:
+        return {"seeds": 0}
+    n_iv, M_iv = interval_over_seeds(ns, confidence), interval_over_seeds(Ms, confidence, log=True)
+    return {"seeds": len(ns), "n_seeds": n_iv.mean, "n_std": n_iv.std, "n_lo": n_iv.lo, "n_hi": n_iv.hi,
+            "M_seeds": M_iv.mean, "M_lo": M_iv.lo, "M_hi": M_iv.hi, "confidence": confidence,
+            "n_per_seed": ns, "M_per_seed": Ms}

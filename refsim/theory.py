@@ -14,7 +14,8 @@ __all__ = [
     "poiseuille_profile", "v_max", "v_average", "generalized_consistency",
     "power_law_intercept", "consistency_from_fit", "effective_viscosity",
     "einstein", "fit34", "suspension_density", "reynolds", "startup_profile",
-    "scale_pd", "scale_sph", "pd_viscosity_scale", "sound_speed", "t_star", "t_star_at",
+    "scale_pd", "scale_sph", "pd_viscosity_scale", "sound_speed", "t_star", "t_star_at", "wall_shear_rate",
+    "peclet",
 ]
 
 
@@ -287,6 +288,27 @@ def sound_speed(f, a, m):
     """Sound speed of the spline/LJ-type fluid, v_s = sqrt(6 f a / m) (section 3.3)."""
     f, a, m = _positive("f", f), _positive("a", a), _positive("m", m)
     return _out(np.sqrt(6 * f * a / m))
+
+
+def wall_shear_rate(f_p, w, mu):
+    """Wall shear rate of Newtonian channel flow, gamma_w = tau_w / mu = f_p w / (2 mu) (the wall
+    stress tau_w = f_p w / 2 of (6) holds for any rheology; mu the effective viscosity (12))."""
+    f_p, w, mu = _positive("f_p", f_p), _positive("w", w), _positive("mu", mu)
+    return _out(f_p * w / (2 * mu))
+
+
+def peclet(gamma_dot, R, mu, kT):
+    """Rotational Peclet number of a disk of radius R in a 2D fluid of viscosity mu sheared at
+    gamma_dot: Pe = gamma_dot / D_r = 4 pi mu R^2 gamma_dot / kT (the rotational friction of a
+    disk in a 2D fluid is 4 pi mu R^2 per unit depth).  Pe >> 1: the shear orders the disks faster
+    than Brownian rotation randomises them (shear-thinning is possible); kT = 0 (an athermal
+    method such as SPH) gives Pe = inf."""
+    gamma_dot, R, mu = _positive("gamma_dot", gamma_dot), _positive("R", R), _positive("mu", mu)
+    kT = np.asarray(kT, dtype=float)
+    if np.any(~(kT >= 0)):
+        raise ValueError(f"kT must be >= 0, got {kT!r}")
+    with np.errstate(divide="ignore"):
+        return _out(np.where(kT > 0, 4 * np.pi * mu * R ** 2 * gamma_dot / np.where(kT > 0, kT, 1.0), np.inf))
 
 
 def t_star(m, a, f):

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import sys
 
+from .. import registry
+from ..scene import SceneError
 from ..sweep import fit_sweep
 
 
@@ -15,6 +17,9 @@ def add_parser(sub) -> None:
     f.add_argument("sweep_dir", metavar="SWEEP_DIR")
     f.add_argument("--export", metavar="FILE.json", help="write the fitted correlation (JSON, plus FILE.csv) "
                    "for other codes; the folder must exist")
+    f.add_argument("--power-law", action="store_true", dest="power_law",
+                   help="the rheology: n(c) and M(c) of (13) fitted seed by seed over the swept body forces, "
+                        "with their 95%% intervals over seeds and the Peclet and Reynolds numbers of the points")
     f.set_defaults(func=cmd_fit)
 
 
@@ -24,6 +29,8 @@ def cmd_fit(a) -> int:
         from ..export import check_export_path
         check_export_path(export)
     res = fit_sweep(a.sweep_dir)
+    if getattr(a, "power_law", False):
+        return _print_rheology(a.sweep_dir, res)
     print("mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (eq. 34 of the paper: k = 28.5), at the placed concentrations")
     for f in res["cubic"]:
         g = "" if f["body_force"] is None else f", g = {f['body_force']:g}"
@@ -47,4 +54,29 @@ def cmd_fit(a) -> int:
         for n in notes:
             print(f"note: {n}", file=sys.stderr)
         print(f"wrote {json_path} and {csv_path} (load with refsim.load_correlation)")
+    return 0
+
+
+def _print_rheology(sweep_dir, res) -> int:
+    """The table of ``refsim fit --power-law``."""
+    entries = [f for f in res["power_law"] if f.get("seeds")]
+    if not res["power_law"]:
+        raise SceneError("--power-law", str(sweep_dir), "a sweep over at least two body forces "
+                         "(refsim sweep ... --body-forces G1,G2,G3)")
+    print("rheology (13): ln v_av = C + (1/n) ln f_p fitted seed by seed over the body forces (one disk "
+          "arrangement per seed); mean and 95 % interval over seeds (M: geometric)")
+    print(f"  {'method':<8}{'N':>7}{'c':>6}{'seeds':>6}{'n':>9}  {'n interval':<18}{'M':>10}  {'M interval':<22}"
+          f"{'Pe (wall)':<20}{'Re (bulk)':<16}")
+    for f in entries:
+        pe, re_ = f.get("peclet_range"), f.get("reynolds_range")
+        pe_txt = "athermal (inf)" if pe and pe[0] == float("inf") else (f"{pe[0]:.3g}-{pe[1]:.3g}" if pe else "-")
+        re_txt = f"{re_[0]:.3g}-{re_[1]:.3g}" if re_ else "-"
+        print(f"  {registry.label(f['method']):<8}{f['n_particles']:>7}{f['concentration']:>6.3g}{f['seeds']:>6}"
+              f"{f['n_seeds']:>9.4f}  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<3}{f['M_seeds']:>10.4g}  "
+              f"[{f['M_lo']:.4g}, {f['M_hi']:.4g}]{'':<4}{pe_txt:<20}{re_txt:<16}")
+    for f in res["power_law"]:
+        if not f.get("seeds"):
+            print(f"  {registry.label(f['method'])} (N = {f['n_particles']}) c = {f['concentration']:g}: no per-seed "
+                  f"fit ({f.get('error', 'fewer than two body forces finished for every seed')})")
+    print("n = 1: Newtonian; n < 1 shear-thinning, n > 1 shear-thickening.  One seed gives no interval.")
     return 0
