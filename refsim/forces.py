@@ -12,10 +12,12 @@ from .interfaces import ForceModel
 from .state import FLUID, PROPPANT, WALL
 
 
-#: pairs per block of the pair arithmetic: 32768 doubles = 256 kB per temporary, so a force pass's
-#: dozen temporaries stay in a 4 MB L2 cache.  Measured at N = 4e4, c = 0.15: the SPH force pass
-#: (355 000 pairs) 14.5 ms per evaluation against 31 ms as whole arrays (8192: 15.5, 65536: 20 ms);
-#: the spline force (351 000 pairs) 3.8 ms against 4.8 ms.  At N <= 3e3 every pass is one block.
+#: pairs per block of the pair arithmetic.  A force pass keeps about a dozen block-sized float64
+#: temporaries live; at 32768 pairs they take 256 kB each, 3 MB together, so the working set sits
+#: in a 1-4 MB L2 (2 MB on the machine of issue 18) and is at worst an L3 hit elsewhere.  The time
+#: of a step is flat from 16384 to 65536 there (benchmarks/vs_reference.py --chunk compares block
+#: sizes) and rises only for whole arrays (the temporaries then stream through memory), so the
+#: default sits in the middle of the flat range.  At N <= 3e3 every pass is one block.
 CHUNK = 32768
 
 
@@ -39,6 +41,63 @@ def accumulate_component(fd: np.ndarray, i: np.ndarray, j: np.ndarray, w: np.nda
     n = len(fd)
     fd += np.bincount(i, w, n)
     fd -= np.bincount(j, w, n)
+
+
+class PairSums:
+    """Sums of pair quantities onto the particles, as products with the pair-particle incidence matrix.
+
+    For pairs ``(i_k, j_k)`` of ``n`` particles, the sparse ``n x M`` matrices ``S`` (entries +1 at
+    ``(i_k, k)`` and ``(j_k, k)``) and ``D`` (+1 at ``(i_k, k)``, -1 at ``(j_k, k)``) turn the
+    accumulations of every pair method into one product each:
+
+    * :meth:`both`: ``out_p = sum_{k: p in pair k} w_k``, e.g. the density sum (17),
+      ``rho_i = m psi(0) + sum_j m psi(r_ij)``, or the shear factors;
+    * :meth:`antisym`: ``out_p = sum_{k: i_k = p} w_k - sum_{k: j_k = p} w_k``, the pair force
+      ``F_ij`` added to ``i`` and subtracted from ``j`` (Newton's third law by construction).
+
+    One product is a single pass over the pairs where :func:`accumulate_component` needs one
+    ``np.bincount`` per end (each of which also scans its indices for their range): about half
+    the time (measured at N = 4e4, 3.5e5 pairs: 0.57 ms against 1.0-1.2 ms per component).
+    ``w`` may also be ``(M, k)`` (``k`` columns in one pass), but writing such a block column by
+    column is strided, so the force models pass contiguous ``(M,)`` columns.  The matrices are stored column-compressed: column ``k``
+    holds just ``i_k, j_k``, so building them is two strided copies (no sort), once per neighbour
+    list build.  Sums are in a different order from ``bincount``'s: equal to round-off.
+    """
+
+    def __init__(self, i: np.ndarray, j: np.ndarray, n: int):
+        from scipy.sparse import csc_array
+        m = len(i)
+        itype = np.int32 if max(n, 2 * m + 1) < 2 ** 31 else np.int64
+        idx = np.empty(2 * m, itype)
+        idx[0::2] = i
+        idx[1::2] = j
+        ptr = np.arange(0, 2 * m + 1, 2, dtype=itype)
+        ones = np.ones(2 * m)
+        signs = ones.copy()
+        signs[1::2] = -1.0
+        self.n, self.m = int(n), m
+        self._both = csc_array((ones, idx, ptr), shape=(n, m))
+        self._anti = csc_array((signs, idx, ptr), shape=(n, m))
+
+    def both(self, w: np.ndarray) -> np.ndarray:
+        """``w`` of every pair added at both of its ends: shape ``(n,)`` or ``(n, k)``."""
+        return self._both @ w
+
+    def antisym(self, w: np.ndarray) -> np.ndarray:
+        """``w`` of every pair added at ``i`` and subtracted at ``j``: shape ``(n,)`` or ``(n, k)``."""
+        return self._anti @ w
+
+
+def pair_sums(pairs, sel, n: int) -> PairSums:
+    """The :class:`PairSums` of the pairs ``sel`` of ``pairs``, cached on the pair list (valid until
+    the next neighbour-list build, which makes a new :class:`refsim.pairs.Pairs`)."""
+    cache = pairs.__dict__.setdefault("_sums", {})
+    key = ("slice", sel.start, sel.stop, sel.step, n) if isinstance(sel, slice) else ("index", id(sel), n)
+    hit = cache.get(key)
+    if hit is None or hit[0] is not sel and not isinstance(sel, slice):
+        hit = (sel, PairSums(pairs.i[sel], pairs.j[sel], n))
+        cache[key] = hit
+    return hit[1]
 
 
 class SplineForce(ForceModel):
@@ -159,15 +218,16 @@ class SplineForce(ForceModel):
         return None, omega2
 
     def add_forces(self, state, pairs, sel) -> float:
+        """Eq. (14) on the pairs ``sel``: ``F_ij = (F(r)/r) r_ij`` per cache-sized block
+        (:data:`CHUNK`), both components summed onto the particles in one incidence product
+        (:class:`PairSums`).  :func:`spline_forces_plain` is the readable reference, tested equal."""
         r2, dx, dy = pairs.r2[sel], pairs.dx[sel], pairs.dy[sel]
-        fx, fy = np.empty(len(r2)), np.empty(len(r2))
+        fxy = np.empty((len(r2), 2))
         for s in chunks(len(r2)):          # cache-sized blocks (see CHUNK)
             fm = self.magnitude_over_r(r2[s])
-            np.multiply(dx[s], fm, out=fx[s])
-            np.multiply(dy[s], fm, out=fy[s])
-        i, j = pairs.i[sel], pairs.j[sel]
-        accumulate_component(state.f[:, 0], i, j, fx)
-        accumulate_component(state.f[:, 1], i, j, fy)
+            np.multiply(dx[s], fm, out=fxy[s, 0])
+            np.multiply(dy[s], fm, out=fxy[s, 1])
+        state.f += pair_sums(pairs, sel, state.n).antisym(fxy)
         return float(self.potential(pairs.r[sel]).sum()) if self.compute_energy else 0.0
 
 

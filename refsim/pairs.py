@@ -154,7 +154,6 @@ class Pairs:
         self.r2 = np.zeros(m)
         self._r = np.zeros(m)
         self._r_valid = False
-        self._buf = np.empty(m)
         self._select: dict = {}
         self.wrap_x = wrap_x
 
@@ -169,24 +168,42 @@ class Pairs:
         return self._r
 
     def update(self, x: np.ndarray, box: Box) -> None:
-        """Recompute separations for the current positions (1-D gathers; the periodic image
-        only where :attr:`wrap_x` says a pair can straddle the box edge)."""
-        buf = self._buf
-        for d, col in ((self.dx, x[:, 0]), (self.dy, x[:, 1])):
-            np.subtract(col.take(self.i), col.take(self.j), out=d)
+        """Recompute separations ``x_i - x_j`` under the minimum image for the current positions.
+
+        Blocked (:data:`refsim.forces.CHUNK` pairs at a time): the gathers of both ends, the
+        difference and ``r^2`` of a block are done while the block is in cache, so every pair array
+        is written once.  The periodic image in x is taken only where :attr:`wrap_x` says a pair
+        can straddle the box edge (in y only for a periodic y)."""
+        from . import forces
+        m = len(self.i)
+        X = np.ascontiguousarray(x[:, 0])
+        Y = np.ascontiguousarray(x[:, 1])
         w = self.wrap_x
-        if w is None:
-            _minimum_image(self.dx, box.lx, buf)
-        elif not (isinstance(w, slice) and w.start == w.stop):
+        wrap_all = w is None
+        tmp = np.empty(min(m, forces.CHUNK))
+        for s in forces.chunks(m):
+            ii, jj, t = self.i[s], self.j[s], tmp[: s.stop - s.start]
+            # mode="clip" lets take write into ``out`` unbuffered (the indices are valid by construction)
+            for col, d, image in ((X, self.dx[s], box.lx if wrap_all else 0.0),
+                                  (Y, self.dy[s], box.ly if box.periodic_y else 0.0)):
+                col.take(ii, out=d, mode="clip")
+                d -= col.take(jj, out=t, mode="clip")
+                if image:
+                    _minimum_image(d, image, t)
+            r2 = np.multiply(self.dx[s], self.dx[s], out=self.r2[s])
+            r2 += np.multiply(self.dy[s], self.dy[s], out=t)
+        if not wrap_all and not (isinstance(w, slice) and w.start == w.stop):
             d = self.dx[w]
             d -= np.rint(d * (1.0 / box.lx)) * box.lx
             self.dx[w] = d
-        if box.periodic_y:
-            _minimum_image(self.dy, box.ly, buf)
-        np.multiply(self.dx, self.dx, out=self.r2)
-        np.multiply(self.dy, self.dy, out=buf)
-        self.r2 += buf
+            dy = self.dy[w]
+            self.r2[w] = d * d + dy * dy
         self._r_valid = False
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d.pop("_sums", None)            # incidence matrices (refsim.forces.pair_sums): rebuilt on use
+        return d
 
     def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
         """Pairs whose (unordered) kind pair is in ``kinds``, cached per build: a ``slice`` when

@@ -78,7 +78,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from refsim.forces import accumulate_component, chunks
+from refsim import forces as _forces
+from refsim.forces import PairSums, chunks, pair_sums
 from refsim.interfaces import ForceModel
 from refsim.pairs import as_slice
 from refsim.state import FLUID, PROPPANT, WALL
@@ -208,6 +209,13 @@ class SPHForce(ForceModel):
         Pairs come grouped by kind category (fluid-fluid, fluid-wall, fluid-proppant, ...,
         :data:`refsim.pairs.CATEGORY_ORDER`), so the force pairs are usually a prefix slice
         of ``sel`` and the fluid-fluid pairs a prefix of those: views, not gathers.
+
+        "Solid" below means a boundary particle of the SPH sums: a wall particle, and a proppant
+        member when ``members="boundary"``.  ``fsol`` are the fluid-solid pairs (positions in
+        ``sel``), ``fsol_fluid`` / ``fsol_solid`` their fluid and solid ends, ``solid_all`` every
+        solid particle and ``fsol_local`` the place of each pair's solid end in ``solid_all``.
+        ``sums`` and ``force_sums`` are the incidence products (:class:`refsim.forces.PairSums`)
+        of the density pairs and of the force pairs.
         """
         c = self._cache
         if c is not None and c["pairs"] is pairs and c["n"] == state.n:
@@ -215,30 +223,38 @@ class SPHForce(ForceModel):
         i, j = pairs.i[sel], pairs.j[sel]
         kind = state.kind
         ki, kj = kind[i], kind[j]
-        bnd_kind = np.zeros(256, bool)
-        bnd_kind[WALL] = True
-        bnd_kind[PROPPANT] = self.members == "boundary"
-        bi, bj = bnd_kind[ki], bnd_kind[kj]
-        partner_i, partner_j = (ki == FLUID) | bi, (kj == FLUID) | bj
-        force = as_slice(np.nonzero(partner_i & partner_j)[0])
+        solid_kind = np.zeros(256, bool)
+        solid_kind[WALL] = True
+        solid_kind[PROPPANT] = self.members == "boundary"
+        si, sj = solid_kind[ki], solid_kind[kj]
+        partner_i, partner_j = (ki == FLUID) | si, (kj == FLUID) | sj
+        force_idx = np.nonzero(partner_i & partner_j)[0]
+        force = as_slice(force_idx)
         fki, fkj = ki[force], kj[force]
         ff = as_slice(np.nonzero((fki == FLUID) & (fkj == FLUID))[0])
-        fb = np.nonzero(((ki == FLUID) & bj) | (bi & (kj == FLUID)))[0]
-        fb_fluid = np.where(ki[fb] == FLUID, i[fb], j[fb])
-        fb_bnd = np.where(ki[fb] == FLUID, j[fb], i[fb])
-        fbf = np.nonzero(((fki == FLUID) & bnd_kind[fkj]) | (bnd_kind[fki] & (fkj == FLUID)))[0]
-        boundary = np.nonzero(bnd_kind[kind])[0]
-        c = dict(pairs=pairs, n=state.n, i=i, j=j, force=force, fi=i[force], fj=j[force], ff=ff,
-                 fw=as_slice(fb), fw_fluid=fb_fluid, fw_wall=fb_bnd,
-                 fw_sign=np.where(ki[fb] == FLUID, 1.0, -1.0),
-                 fw_in_force=as_slice(fbf),
-                 fw_in_force_fluid=np.where(fki[fbf] == FLUID, i[force][fbf], j[force][fbf]),
-                 wall_all=boundary, walls_only=np.nonzero(kind == WALL)[0])
+        fsol = np.nonzero(((ki == FLUID) & sj) | (si & (kj == FLUID)))[0]
+        fsol_fluid = np.where(ki[fsol] == FLUID, i[fsol], j[fsol])
+        fsol_solid = np.where(ki[fsol] == FLUID, j[fsol], i[fsol])
+        fsf = np.nonzero(((fki == FLUID) & solid_kind[fkj]) | (solid_kind[fki] & (fkj == FLUID)))[0]
+        solid = np.nonzero(solid_kind[kind])[0]
+        local = np.full(state.n, -1, np.intp)
+        local[solid] = np.arange(len(solid))
+        fi, fj = i[force], j[force]
+        c = dict(pairs=pairs, n=state.n, i=i, j=j, force=force, fi=fi, fj=fj, ff=ff,
+                 fsol=as_slice(fsol), fsol_fluid=fsol_fluid, fsol_solid=fsol_solid,
+                 fsol_local=local[fsol_solid],
+                 fsol_sign=np.where(ki[fsol] == FLUID, 1.0, -1.0),
+                 fsol_in_force=as_slice(fsf),
+                 fsol_in_force_fluid=np.where(fki[fsf] == FLUID, fi[fsf], fj[fsf]),
+                 fsol_in_force_solid=np.where(fki[fsf] == FLUID, fj[fsf], fi[fsf]),
+                 solid_all=solid, walls_only=np.nonzero(kind == WALL)[0],
+                 sums=pair_sums(pairs, sel, state.n))
+        c["force_sums"] = c["sums"] if len(force_idx) == len(i) else PairSums(fi, fj, state.n)
         # partners of the shear factor of each force pair: (i, j), or (fluid, fluid) for a
-        # fluid-boundary pair (lambda_ij = lambda_f there)
-        li, lj = c["fi"].copy(), c["fj"].copy()
-        li[c["fw_in_force"]] = c["fw_in_force_fluid"]
-        lj[c["fw_in_force"]] = c["fw_in_force_fluid"]
+        # fluid-solid pair (lambda_ij = lambda_f there)
+        li, lj = fi.copy(), fj.copy()
+        li[c["fsol_in_force"]] = c["fsol_in_force_fluid"]
+        lj[c["fsol_in_force"]] = c["fsol_in_force_fluid"]
         c.update(li=li, lj=lj)
         self._cache = c
         return c
@@ -247,18 +263,17 @@ class SPHForce(ForceModel):
     def densities(self, state, pairs, sel, w=None):
         """Density pass (17): ``rho_i = m psi(0) + sum_j m psi(r_ij)``; returns (rho, psi of the pairs)."""
         c = self._pair_cache(state, pairs, sel)
-        n = state.n
         if w is None:
             w = lucy(pairs.r[sel], self.h)
-        mw = self.m * w
-        rho = np.full(n, self.m * lucy_norm(self.h))
-        rho += np.bincount(c["i"], mw, n)
-        rho += np.bincount(c["j"], mw, n)
+        rho = c["sums"].both(w)
+        rho *= self.m
+        rho += self.m * lucy_norm(self.h)
         return rho, w
 
     def wall_values(self, state, c, rho, p, w, dx=None, dy=None):
-        """Set boundary densities and pressures in place; return the velocities the viscous term uses.
+        """Set the solid particles' densities and pressures in place; return the velocities the viscous term uses.
 
+        Solid particles are the walls and, with ``members="boundary"``, the proppant members.
         Mirror rule (``wall_velocity="mirror"``): ``v_b = 2 v_b,own - vbar_b + omega x (xbar_b - x_b)``
         with ``vbar_b``, ``xbar_b`` the kernel-weighted mean velocity and position of the fluid
         neighbours of b and ``omega`` the angular velocity of b's disk (0 for walls).  The last
@@ -266,47 +281,50 @@ class SPHForce(ForceModel):
         al.'s rule as such) a co-rotating fluid drives the disk's rotation (measured: disks
         spinning 1.3-1.5 times the fluid's half-vorticity in the channel at c = 0.15).
         """
-        bnd = c["wall_all"]
+        solid = c["solid_all"]
         v = state.v
-        if not len(bnd):
+        if not len(solid):
             return v
-        n = state.n
-        ff_, ww = c["fw_fluid"], c["fw_wall"]
-        wfw = w[c["fw"]]
-        wsum = np.bincount(ww, wfw, n)[bnd]
+        nb = len(solid)
+        fl_end, loc = c["fsol_fluid"], c["fsol_local"]
+        wfs = w[c["fsol"]]
+
+        def kernel_sum(weights):          # sum over each solid particle's fluid neighbours
+            return np.bincount(loc, weights, nb)
+        wsum = kernel_sum(wfs)
         has = wsum > 0
         inv = np.where(has, 1.0 / np.where(has, wsum, 1.0), 0.0)
         if self.wall_pressure == "summed":
             walls = c["walls_only"]
-            if self.wall_self_density is None or len(self.wall_self_density) != n:
+            if self.wall_self_density is None or len(self.wall_self_density) != state.n:
                 raise RuntimeError("SPHForce.prepare(state, box) must be called for wall_pressure='summed'")
             rho_walls = rho[walls] + self.wall_self_density[walls]
         if self.wall_pressure == "rho0":
-            rho[bnd] = self.rho0
-            p[bnd] = 0.0
+            rho[solid] = self.rho0
+            p[solid] = 0.0
         else:
-            p[bnd] = np.bincount(ww, p[ff_] * wfw, n)[bnd] * inv
-            rho[bnd] = self.density_for_pressure(p[bnd])
+            p[solid] = kernel_sum(p[fl_end] * wfs) * inv
+            rho[solid] = self.density_for_pressure(p[solid])
             if self.wall_pressure == "summed":
                 rho[walls] = rho_walls
                 p[walls] = self.pressure(rho_walls)
         if self.wall_velocity == "mirror":
             v = v.copy()
             for d in range(2):
-                v[bnd, d] = 2.0 * v[bnd, d] - np.bincount(ww, v[ff_, d] * wfw, n)[bnd] * inv
+                v[solid, d] = 2.0 * v[solid, d] - kernel_sum(v[fl_end, d] * wfs) * inv
             b = self.bodies
             if b is not None and self.members == "boundary" and b.n:
                 # rigid-rotation term: omega x (xbar_b - x_b), xbar_b the kernel centroid of b's fluid
-                om = np.zeros(n)
+                om = np.zeros(state.n)
                 om[b.members] = b.omega[b.owner]
-                sgn = c["fw_sign"] * wfw
-                ox = np.bincount(ww, dx[c["fw"]] * sgn, n)[bnd] * inv
-                oy = np.bincount(ww, dy[c["fw"]] * sgn, n)[bnd] * inv
-                v[bnd, 0] -= om[bnd] * oy
-                v[bnd, 1] += om[bnd] * ox
+                sgn = c["fsol_sign"] * wfs
+                ox = kernel_sum(dx[c["fsol"]] * sgn) * inv
+                oy = kernel_sum(dy[c["fsol"]] * sgn) * inv
+                v[solid, 0] -= om[solid] * oy
+                v[solid, 1] += om[solid] * ox
         return v
 
-    def shear_factors(self, state, c, rho, dx, dy, G):
+    def shear_factors(self, state, c, rho, dx, dy, G, gsum=None):
         """Local shear-viscosity factor of the viscous term, ``lambda_i`` (``shear_correction``).
 
         For a flow ``v_x(y)`` the viscous acceleration of (17), (19) at particle i is
@@ -321,15 +339,17 @@ class SPHForce(ForceModel):
         viscosity across the channel the prescribed ``nu`` whatever the particle arrangement;
         the pair term stays symmetric, so momentum is still conserved exactly.
 
-        ``G`` is ``psi'(r) / (r (r^2 + eps a^2))`` of the pairs (shared with the force pass).
+        ``G`` is ``psi'(r) / (r (r^2 + eps a^2))`` of the pairs (shared with the force pass);
+        ``gsum``, if given, is the sum ``sum_j x_ij^2 y_ij^2 G_ij`` at each particle already taken
+        (:meth:`add_forces` takes it with the incidence product of the pairs).
         """
-        n = state.n
-        g = dx * dy
-        g *= g
-        g *= G
-        lam = np.bincount(c["i"], g, n)
-        lam += np.bincount(c["j"], g, n)
-        lam *= -4.0 * self.m / rho
+        if gsum is None:
+            g = dx * dy
+            g *= g
+            g *= G
+            gsum = c["sums"].both(g)
+        lam = gsum * (-4.0 * self.m)
+        lam /= rho
         np.maximum(lam, 0.25, out=lam)
         self.lam = lam
         return lam
@@ -381,33 +401,45 @@ class SPHForce(ForceModel):
         One kernel evaluation serves both passes: ``psi`` for the density (17) and
         ``G = psi'(r) / (r (r^2 + eps a^2))``, which carries the whole geometry of the viscous
         term (19) and of the shear factors; the pressure part uses ``psi'(r) / r``.  The pair
-        arithmetic runs in blocks of :data:`refsim.forces.CHUNK` pairs so that its temporaries stay in cache
-        (:func:`sph_forces_plain` is the readable reference, tested equal).  Adds to
-        ``state.f`` and returns the core-potential energy (20) (the SPH internal energy of the
-        equation of state is not tracked).
+        arithmetic runs in blocks of :data:`refsim.forces.CHUNK` pairs so that its temporaries stay
+        in cache, and every sum over pairs (density, shear factors, ``F_x``, ``F_y``) is one
+        product with the pair incidence matrix (:class:`refsim.forces.PairSums`), a single pass
+        over the pairs where ``np.bincount`` needs one per end (:func:`sph_forces_plain` is the
+        readable reference, tested equal).  Adds to ``state.f`` and returns the core-potential
+        energy (20) (the SPH internal energy of the equation of state is not tracked).
         """
         c = self._pair_cache(state, pairs, sel)
         h = self.h
         r2 = pairs.r2[sel]
+        dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
         m_pairs = len(r2)
-        # pass 1: kernel values psi, psi'/r and G of every density pair
+        shear = self.shear_correction
+        # pass 1: kernel values psi, psi'/r and G of every density pair, and the summands
+        # x^2 y^2 G of the shear factors
         w, dwr, G = np.empty(m_pairs), np.empty(m_pairs), np.empty(m_pairs)
+        g_shear = np.empty(m_pairs) if shear else None
         for s in chunks(m_pairs):
-            lucy_with_gradient(np.sqrt(r2[s]), h, out=(w[s], dwr[s]))
+            r = np.sqrt(r2[s])
+            lucy_with_gradient(r, h, out=(w[s], dwr[s]))
             g = np.add(r2[s], self.eps_a2, out=G[s])
             np.divide(dwr[s], g, out=g)
+            if shear:
+                t = np.multiply(dx_all[s], dy_all[s], out=r)
+                t *= t
+                np.multiply(t, g, out=g_shear[s])
         self._kernel = (pairs, m_pairs, w, dwr, G)      # for local_rates at these positions
-        rho, _ = self.densities(state, pairs, sel, w)
+        rho = c["sums"].both(w)
+        rho *= self.m
+        rho += self.m * lucy_norm(self.h)
         p = self.pressure(rho)
-        dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
         v = self.wall_values(state, c, rho, p, w, dx_all, dy_all)
         self.rho, self.p = rho, p
-        lam = self.shear_factors(state, c, rho, dx_all, dy_all, G) if self.shear_correction else None
+        lam = self.shear_factors(state, c, rho, dx_all, dy_all, G, gsum=c["sums"].both(g_shear)) if shear else None
         q = None
         if self.power_law is not None:
             self.mu = self.local_viscosity(state, c, rho, v, dx_all, dy_all, dwr)
             q = 1.0 / self.mu
-        # pass 2: force on the fluid-fluid and fluid-boundary pairs (a prefix of the density pairs)
+        # pass 2: force on the fluid-fluid and fluid-solid pairs (a prefix of the density pairs)
         fs = c["force"]
         i, j = c["fi"], c["fj"]
         dx, dy, Gf, dwf, r2f = dx_all[fs], dy_all[fs], G[fs], dwr[fs], r2[fs]
@@ -418,35 +450,45 @@ class SPHForce(ForceModel):
         n_core = ff.stop if core_in_loop else 0
         pe = 0.0
         fx, fy = np.empty(len(i)), np.empty(len(i))
+        nb = min(len(i), _forces.CHUNK)   # block buffers for the gathers
+        b1, b2 = np.empty(nb), np.empty(nb)
+
+        def pair_sum(a, ii, jj, out):
+            """``a[i] + a[j]`` of a block into ``out`` (``take`` with mode="clip" writes ``out``
+            unbuffered; the indices are valid by construction)."""
+            a.take(ii, out=out, mode="clip")
+            out += a.take(jj, out=b2[: len(ii)], mode="clip")
+            return out
+
+        def pair_diff(a, ii, jj, out):
+            """``a[i] - a[j]`` of a block into ``out``."""
+            a.take(ii, out=out, mode="clip")
+            out -= a.take(jj, out=b2[: len(ii)], mode="clip")
+            return out
         for s in chunks(len(i)):
             ii, jj = i[s], j[s]
             # viscous part: -16 nu (v_ij . r_ij) G / (rho_i + rho_j) [/ lambda_ij]
-            vr = vx[ii]
-            vr -= vx[jj]
+            vr = pair_diff(vx, ii, jj, fx[s])
             vr *= dx[s]
-            t = vy[ii]
-            t -= vy[jj]
+            t = pair_diff(vy, ii, jj, fy[s])
             t *= dy[s]
             vr += t
             if q is None:
-                den = rho[ii]
-                den += rho[jj]
+                den = pair_sum(rho, ii, jj, b1[: len(ii)])
             else:
-                # (19) with local viscosities: 16 mu_i mu_j / (rho_i rho_j (mu_i + mu_j)); a boundary
+                # (19) with local viscosities: 16 mu_i mu_j / (rho_i rho_j (mu_i + mu_j)); a solid
                 # partner takes the fluid particle's mu (li = lj = the fluid end)
                 den = rho[ii] * rho[jj]
                 den *= q[c["li"][s]] + q[c["lj"][s]]
             if lam is not None:
-                lp = lam[c["li"][s]]
-                lp += lam[c["lj"][s]]
+                lp = pair_sum(lam, c["li"][s], c["lj"][s], t)
                 lp *= 0.5
                 den *= lp
             vr *= Gf[s]
             vr /= den
             vr *= -16.0 if q is not None else -16.0 * self.nu
             # pressure part (p_i / rho_i^2 + p_j / rho_j^2) psi'/r
-            coef = pr[ii]
-            coef += pr[jj]
+            coef = pair_sum(pr, ii, jj, b1[: len(ii)])
             coef *= dwf[s]
             coef += vr
             coef *= -self.m * self.m
@@ -463,8 +505,9 @@ class SPHForce(ForceModel):
             q3, pe = self._core(r2f[ff])
             fx[ff] += dx[ff] * q3
             fy[ff] += dy[ff] * q3
-        accumulate_component(state.f[:, 0], i, j, fx)
-        accumulate_component(state.f[:, 1], i, j, fy)
+        fsum = c["force_sums"]
+        state.f[:, 0] += fsum.antisym(fx)
+        state.f[:, 1] += fsum.antisym(fy)
         return pe
 
     def local_rates(self, state, pairs, sel):
@@ -472,7 +515,7 @@ class SPHForce(ForceModel):
 
         Linearising the viscous part of (19) in ``v_i`` (partners fixed):
         ``gamma_i,d = sum_j 16 nu m G_ij x_ij,d^2 / ((rho_i + rho_j) lambda_ij) (1 + w_ij / W_j)``
-        with ``G = -psi'(r) / (r (r^2 + eps a^2))`` and, for a boundary partner j with
+        with ``G = -psi'(r) / (r (r^2 + eps a^2))`` and, for a solid partner j with
         mirrored velocity, ``w_ij / W_j`` the weight of i among j's fluid neighbours: a member
         that sees only i mirrors i's own velocity, which doubles the pair's damping.  In the
         bulk at the viscous limit ``gamma dt ~ 1.1``; a fluid particle in a gap between two
@@ -480,7 +523,11 @@ class SPHForce(ForceModel):
         (14) beside it, crosses the leap-frog bound ``2 gamma dt + omega^2 dt^2 = 4``.  The
         pressure and core (20) stiffnesses are left out: ``omega^2 dt^2`` of either is below 0.2
         at the sound limit.  Uses the densities, shear factors and kernel values of the last
-        evaluation: evaluate the forces at the current positions first (as ``Simulation.stability`` does)."""
+        evaluation: evaluate the forces at the current positions first (as ``Simulation.stability`` does).
+
+        The sum over partners is the symmetric incidence product of the pair terms (both ends
+        take ``g_ij``); the mirror share ``w_ij / W_j`` is added on the fluid-solid pairs alone.
+        Only fluid particles' entries are kept (a solid particle's rate is not used)."""
         if self.rho is None or len(self.rho) != state.n:
             return None, None
         c = self._pair_cache(state, pairs, sel)
@@ -492,30 +539,32 @@ class SPHForce(ForceModel):
         else:
             w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
             G = -dwr / (r2 + self.eps_a2)
-        W = np.bincount(c["fw_wall"], w[c["fw"]], n)
         fs = c["force"]
         fi, fj = c["fi"], c["fj"]
-        Gf, wf = G[fs], w[fs]
-        bnd = np.zeros(256, bool)
-        bnd[WALL] = True
-        bnd[PROPPANT] = self.members == "boundary"
-        if self.wall_velocity == "mirror":
-            mir_i = 1.0 + np.where(bnd[state.kind[fj]], wf / np.maximum(W[fj], 1e-300), 0.0)
-            mir_j = 1.0 + np.where(bnd[state.kind[fi]], wf / np.maximum(W[fi], 1e-300), 0.0)
-        else:
-            mir_i = mir_j = 1.0
+        Gf = G[fs]
         if self.power_law is not None and self.mu is not None and len(self.mu) == n:
             q = 1.0 / self.mu
             coef = 16.0 * self.m * Gf / (self.rho[fi] * self.rho[fj] * (q[c["li"]] + q[c["lj"]]))
         else:
-            coef = 16.0 * self.nu * self.m * Gf / (self.rho[fi] + self.rho[fj])
+            coef = (16.0 * self.nu * self.m) * Gf / (self.rho[fi] + self.rho[fj])
         if self.lam is not None and self.shear_correction:
             coef /= 0.5 * (self.lam[c["li"]] + self.lam[c["lj"]])
-        fl = (state.kind == FLUID).astype(float)
-        gamma = np.zeros((n, 2))
-        for d, comp in enumerate((pairs.dx[sel][fs], pairs.dy[sel][fs])):
-            g = coef * comp * comp
-            gamma[:, d] = (np.bincount(fi, g * mir_i, n) + np.bincount(fj, g * mir_j, n)) * fl
+        dx, dy = pairs.dx[sel][fs], pairs.dy[sel][fs]
+        g = np.empty((len(coef), 2))
+        np.multiply(coef * dx, dx, out=g[:, 0])
+        np.multiply(coef * dy, dy, out=g[:, 1])
+        gamma = c["force_sums"].both(g)
+        if self.wall_velocity == "mirror" and len(c["solid_all"]):
+            # the mirror share of the fluid end of each fluid-solid pair: g_ij w_ij / W_j
+            W = np.zeros(n)
+            W[c["solid_all"]] = np.bincount(c["fsol_local"], w[c["fsol"]], len(c["solid_all"]))
+            sf = c["fsol_in_force"]
+            solid_end = c["fsol_in_force_solid"]
+            share = w[fs][sf] / np.maximum(W[solid_end], 1e-300)
+            fl_end = c["fsol_in_force_fluid"]
+            for d in range(2):
+                gamma[:, d] += np.bincount(fl_end, g[sf, d] * share, n)
+        gamma *= (state.kind == FLUID)[:, None]
         return gamma, None
 
     def _core(self, r2):
