@@ -123,6 +123,39 @@ def _category(ki, kj):
     return rank[code]
 
 
+_DROP = 255
+
+
+def _group_pairs(i, j, state):
+    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
+    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
+
+    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; a
+    table turns the key into the category rank (``_DROP`` for fixed-fixed pairs), and only pairs of
+    two body members are compared body by body.  A stable sort of the 8-bit ranks (a radix sort in
+    NumPy) puts the dropped pairs last."""
+    kind = state.kind.astype(np.uint16)
+    if len(kind) and int(kind.max()) >= 8:
+        raise ValueError("particle kinds must be < 8")
+    in_body = state.body >= 0
+    code = kind | (state.fixed.astype(np.uint16) << 3) | (in_body.astype(np.uint16) << 4)
+    keys = np.arange(1024)
+    ci, cj = keys >> 5, keys & 31
+    rank_of = _category(ci & 7, cj & 7)
+    rank_of[((ci >> 3) & 1).astype(bool) & ((cj >> 3) & 1).astype(bool)] = _DROP
+    both_body = ((ci >> 4) & 1).astype(bool) & ((cj >> 4) & 1).astype(bool)
+    key = code.take(i) << 5
+    key |= code.take(j)
+    rank = rank_of.astype(np.uint8).take(key)
+    cand = np.nonzero(both_body.take(key))[0]
+    if len(cand):
+        body = state.body
+        rank[cand[body.take(i.take(cand)) == body.take(j.take(cand))]] = _DROP
+    order = np.argsort(rank, kind="stable")
+    order = order[: len(order) - int(np.count_nonzero(rank == _DROP))]
+    return i.take(order), j.take(order)
+
+
 class Pairs:
     """The current pair list and its per-step geometry.
 
@@ -297,14 +330,7 @@ class NeighbourList:
             raise FloatingPointError(f"non-finite positions of particles {bad[:10].tolist()}")
         reach = self.cutoff + self.skin
         p = FINDERS[self.finder](state.x, box, reach)
-        i, j = p[:, 0], p[:, 1]
-        keep = ~(state.fixed[i] & state.fixed[j])
-        bi, bj = state.body[i], state.body[j]
-        keep &= ~((bi >= 0) & (bi == bj))
-        i, j = i[keep], j[keep]
-        # radix sort on a small integer key (numpy's stable sort of int8 is O(M))
-        order = np.argsort(_category(state.kind[i], state.kind[j]).astype(np.int8), kind="stable")
-        i, j = i[order], j[order]
+        i, j = _group_pairs(p[:, 0], p[:, 1], state)
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
         # is not wrapped, and its pair separation (< reach + 2 max_drift < lx / 2) is the raw one.
