@@ -123,6 +123,39 @@ def _category(ki, kj):
     return rank[code]
 
 
+_DROP = 255
+
+
+def _group_pairs(i, j, state):
+    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
+    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
+
+    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; a
+    table turns the key into the category rank (``_DROP`` for fixed-fixed pairs), and only pairs of
+    two body members are compared body by body.  A stable sort of the 8-bit ranks (a radix sort in
+    NumPy) puts the dropped pairs last."""
+    kind = state.kind.astype(np.uint16)
+    if len(kind) and int(kind.max()) >= 8:
+        raise ValueError("particle kinds must be < 8")
+    in_body = state.body >= 0
+    code = kind | (state.fixed.astype(np.uint16) << 3) | (in_body.astype(np.uint16) << 4)
+    keys = np.arange(1024)
+    ci, cj = keys >> 5, keys & 31
+    rank_of = _category(ci & 7, cj & 7)
+    rank_of[((ci >> 3) & 1).astype(bool) & ((cj >> 3) & 1).astype(bool)] = _DROP
+    both_body = ((ci >> 4) & 1).astype(bool) & ((cj >> 4) & 1).astype(bool)
+    key = code.take(i) << 5
+    key |= code.take(j)
+    rank = rank_of.astype(np.uint8).take(key)
+    cand = np.nonzero(both_body.take(key))[0]
+    if len(cand):
+        body = state.body
+        rank[cand[body.take(i.take(cand)) == body.take(j.take(cand))]] = _DROP
+    order = np.argsort(rank, kind="stable")
+    order = order[: len(order) - int(np.count_nonzero(rank == _DROP))]
+    return i.take(order), j.take(order)
+
+
 class Pairs:
     """The current pair list and its per-step geometry.
 
@@ -154,7 +187,6 @@ class Pairs:
         self.r2 = np.zeros(m)
         self._r = np.zeros(m)
         self._r_valid = False
-        self._buf = np.empty(m)
         self._select: dict = {}
         self.wrap_x = wrap_x
 
@@ -169,24 +201,42 @@ class Pairs:
         return self._r
 
     def update(self, x: np.ndarray, box: Box) -> None:
-        """Recompute separations for the current positions (1-D gathers; the periodic image
-        only where :attr:`wrap_x` says a pair can straddle the box edge)."""
-        buf = self._buf
-        for d, col in ((self.dx, x[:, 0]), (self.dy, x[:, 1])):
-            np.subtract(col.take(self.i), col.take(self.j), out=d)
+        """Recompute separations ``x_i - x_j`` under the minimum image for the current positions.
+
+        Blocked (:data:`refsim.forces.CHUNK` pairs at a time): the gathers of both ends, the
+        difference and ``r^2`` of a block are done while the block is in cache, so every pair array
+        is written once.  The periodic image in x is taken only where :attr:`wrap_x` says a pair
+        can straddle the box edge (in y only for a periodic y)."""
+        from . import forces
+        m = len(self.i)
+        X = np.ascontiguousarray(x[:, 0])
+        Y = np.ascontiguousarray(x[:, 1])
         w = self.wrap_x
-        if w is None:
-            _minimum_image(self.dx, box.lx, buf)
-        elif not (isinstance(w, slice) and w.start == w.stop):
+        wrap_all = w is None
+        tmp = np.empty(min(m, forces.CHUNK))
+        for s in forces.chunks(m):
+            ii, jj, t = self.i[s], self.j[s], tmp[: s.stop - s.start]
+            # mode="clip" lets take write into ``out`` unbuffered (the indices are valid by construction)
+            for col, d, image in ((X, self.dx[s], box.lx if wrap_all else 0.0),
+                                  (Y, self.dy[s], box.ly if box.periodic_y else 0.0)):
+                col.take(ii, out=d, mode="clip")
+                d -= col.take(jj, out=t, mode="clip")
+                if image:
+                    _minimum_image(d, image, t)
+            r2 = np.multiply(self.dx[s], self.dx[s], out=self.r2[s])
+            r2 += np.multiply(self.dy[s], self.dy[s], out=t)
+        if not wrap_all and not (isinstance(w, slice) and w.start == w.stop):
             d = self.dx[w]
             d -= np.rint(d * (1.0 / box.lx)) * box.lx
             self.dx[w] = d
-        if box.periodic_y:
-            _minimum_image(self.dy, box.ly, buf)
-        np.multiply(self.dx, self.dx, out=self.r2)
-        np.multiply(self.dy, self.dy, out=buf)
-        self.r2 += buf
+            dy = self.dy[w]
+            self.r2[w] = d * d + dy * dy
         self._r_valid = False
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d.pop("_sums", None)            # incidence matrices (refsim.forces.pair_sums): rebuilt on use
+        return d
 
     def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
         """Pairs whose (unordered) kind pair is in ``kinds``, cached per build: a ``slice`` when
@@ -280,14 +330,7 @@ class NeighbourList:
             raise FloatingPointError(f"non-finite positions of particles {bad[:10].tolist()}")
         reach = self.cutoff + self.skin
         p = FINDERS[self.finder](state.x, box, reach)
-        i, j = p[:, 0], p[:, 1]
-        keep = ~(state.fixed[i] & state.fixed[j])
-        bi, bj = state.body[i], state.body[j]
-        keep &= ~((bi >= 0) & (bi == bj))
-        i, j = i[keep], j[keep]
-        # radix sort on a small integer key (numpy's stable sort of int8 is O(M))
-        order = np.argsort(_category(state.kind[i], state.kind[j]).astype(np.int8), kind="stable")
-        i, j = i[order], j[order]
+        i, j = _group_pairs(p[:, 0], p[:, 1], state)
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
         # is not wrapped, and its pair separation (< reach + 2 max_drift < lx / 2) is the raw one.
