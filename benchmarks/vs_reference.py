@@ -66,7 +66,7 @@ def child(method: str, pickle_path: str, steps: int, reps: int, chunk: int) -> N
 def build(method: str, n: int, c: float, path: Path) -> int:
     import numpy as np
     import refsim
-    from refsim.plugins import get_method
+    from refsim.registry import get_method
     sc = refsim.make_scene(method=method, n_particles=n, concentration=c, seed=0, steps=1)
     sim = get_method(sc.method).build(sc, np.random.default_rng(0))
     sim.watch_every = 10                 # the divergence watch stays on, as in `refsim bench`

@@ -5,7 +5,9 @@ of commit 4e52c6d recorded (tests/data/reference_runs.json, written by
 The series (centre-of-mass velocity, the disks' positions and spread) are compared by SHA-256 of their
 bytes, the scalars exactly: a restructuring that keeps every floating-point operation in its order
 keeps every bit.  A change that reorders sums on purpose (a faster kernel) re-records the file and
-says so in its commit.
+says so in its commit: the SPH sums as sparse incidence products (issue 18) did, and moved the SPH
+run's parabola deviation, v_max and layer mean in the 15th-16th digit (v_av and mu_eff kept every bit; the
+series by at most a few 1e-16 relative); the refactoring of issue 16 kept every bit before that.
 """
 import hashlib
 import json
