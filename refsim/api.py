@@ -36,15 +36,19 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         :class:`SceneError` before any work.  Ignored for runs of fixed ``steps`` or ``time``.
     """
     from .registry import get_method
-    checkpoint_every = _checkpoint_every(checkpoint_every)
+    from .runner import run_method
+    from .storage import as_path, check_out_folder, folder_lock, writable_folder
+    checkpoint_every, progress = _checkpoint_every(checkpoint_every), _progress(progress)
+    if out is not None:
+        out = as_path(out, "out")
     if plan:
         _, fields = _plan_fields(scene, fields)
     sc = make_scene(scene, **fields)
-    if out is not None:
-        from .storage import check_out_folder
+    if out is None:
+        return run_method(get_method(sc.method), sc, progress=progress, checkpoint_every=checkpoint_every)
+    with folder_lock(writable_folder(out)):    # then the checks see no other run's files half-way
         check_out_folder(out, sc, overwrite)
-    from .runner import run_method
-    return run_method(get_method(sc.method), sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
+        return run_method(get_method(sc.method), sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
 
 
 def plan(scene=None, **fields):
@@ -61,9 +65,22 @@ def _plan_fields(scene, fields):
 
 
 def resume(out, *, progress=None, checkpoint_every=None) -> Result:
-    """Continue a stopped run from its folder; the result equals an uninterrupted run's."""
+    """Continue a stopped run from its folder; the result equals an uninterrupted run's.  The folder is
+    locked meanwhile (:func:`refsim.storage.folder_lock`): a second run or resume in it is refused."""
+    from contextlib import nullcontext
     from .runner import resume as _resume
-    return _resume(out, progress=progress, checkpoint_every=_checkpoint_every(checkpoint_every))
+    from .storage import as_path, folder_lock
+    checkpoint_every, progress = _checkpoint_every(checkpoint_every), _progress(progress)
+    out = as_path(out, "resume")
+    with folder_lock(out) if out.is_dir() else nullcontext():   # a missing folder: the runner says so
+        return _resume(out, progress=progress, checkpoint_every=checkpoint_every)
+
+
+def _progress(progress):
+    """None or a callable ``progress(run)`` (a number would fail only once the run is under way)."""
+    if progress is not None and not callable(progress):
+        raise SceneError("progress", progress, "a callable progress(run), or None")
+    return progress
 
 
 def _checkpoint_every(k):

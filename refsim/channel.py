@@ -144,6 +144,23 @@ def place_disks(n: int, radius: float, w: float, gap: float, wall_gap: float, rn
     return centres
 
 
+def _overlapping_pair(centres: np.ndarray, d: float, w: float, periodic_y: bool):
+    """The first pair ``(i, j)`` of centres closer than ``d`` (minimum image in x, and in y when
+    ``periodic_y``), or None.  Neighbour-based (cKDTree): memory grows with the disks, not their square."""
+    y = centres[:, 1] % w if periodic_y else centres[:, 1] - centres[:, 1].min()
+    tree = cKDTree(np.column_stack([centres[:, 0] % w, y]),
+                   boxsize=[w, w if periodic_y else 2 * float(y.max()) + 2 * d + 1.0])
+    pairs = tree.query_pairs(d * (1 + 1e-9), output_type="ndarray")
+    if not len(pairs):
+        return None
+    sep = centres[pairs[:, 0]] - centres[pairs[:, 1]]
+    sep[:, 0] -= w * np.rint(sep[:, 0] / w)
+    if periodic_y:
+        sep[:, 1] -= w * np.rint(sep[:, 1] / w)
+    close = np.flatnonzero(np.hypot(sep[:, 0], sep[:, 1]) < d)
+    return None if not len(close) else tuple(int(k) for k in sorted(pairs[close[0]]))
+
+
 #: Smallest proppant radius over the member spacing a that still gives a two-ring multisphere disk (figure 1).
 MIN_R_OVER_A = 1.5
 
@@ -204,13 +221,9 @@ def build_channel(*, n_particles: int, concentration: float, spacing: float, mem
             if ((centres[:, 1] < R) | (centres[:, 1] > w - R)).any() and not periodic_y:
                 raise SceneError("proppant", [list(c) for c in centres],
                                  f"centres at least R = {R:.4g} from both walls (0 <= y <= w = {w:.4g})")
-            d = centres[:, None] - centres[None]
-            d[..., 0] -= w * np.rint(d[..., 0] / w)
-            if periodic_y:
-                d[..., 1] -= w * np.rint(d[..., 1] / w)
-            dist = np.hypot(d[..., 0], d[..., 1]) + np.eye(len(centres)) * 1e9
-            if (dist < 2 * R).any():
-                raise SceneError("proppant", [list(c) for c in centres],
+            pair = _overlapping_pair(centres, 2 * R, w, periodic_y)
+            if pair is not None:
+                raise SceneError("proppant", [list(centres[k]) for k in pair],
                                  f"non-overlapping disks (centres at least 2R = {2 * R:.4g} apart)")
         centres[:, 0] %= w
     else:

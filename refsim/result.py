@@ -8,6 +8,9 @@ import numpy as np
 
 from .storage import atomic_write_json, atomic_write_npz, read_json
 
+#: the key of ``result.json`` holding the SHA-256 of the ``arrays.npz`` written with it
+ARRAYS_DIGEST = "arrays_sha256"
+
 
 @dataclass
 class Result:
@@ -72,24 +75,41 @@ class Result:
         return d
 
     def save(self, out) -> Path:
-        """Write ``result.json`` (and ``arrays.npz`` with the series) into folder ``out``, atomically."""
+        """Write ``arrays.npz`` (the series) and then ``result.json`` into folder ``out``, each atomically,
+        as one commit: ``result.json``, written last, holds the SHA-256 of the ``arrays.npz`` written
+        with it (:data:`ARRAYS_DIGEST`), so a kill between the two writes (an ``--overwrite`` of
+        another scene's result) leaves a pair :meth:`load` refuses, never one it mixes."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         arrays = {k: np.asarray(v) for k, v in self.series.items()}
         arrays["profile_y"] = np.asarray(self.profile.get("y", []))
         arrays["profile_v"] = np.asarray(self.profile.get("v", []))
-        atomic_write_npz(out / "arrays.npz", **arrays)
-        atomic_write_json(out / "result.json", self.to_dict())
+        digest = atomic_write_npz(out / "arrays.npz", **arrays)
+        atomic_write_json(out / "result.json", {**self.to_dict(), ARRAYS_DIGEST: digest})
         return out / "result.json"
 
     @classmethod
     def load(cls, path) -> "Result":
+        """Read ``result.json`` (a folder or the file) and the ``arrays.npz`` beside it, if there, as
+        ``series`` (``allow_pickle=False``).  An ``arrays.npz`` that is not the one written with the
+        ``result.json`` (its SHA-256 differs from :data:`ARRAYS_DIGEST`) is a
+        :class:`refsim.SceneError`; a ``result.json`` of an older refsim, without the digest, is
+        read as before."""
+        import hashlib
+        import io
         path = Path(path)
-        d = read_json(path / "result.json" if path.is_dir() else path)
-        npz = (path if path.is_dir() else path.parent) / "arrays.npz"
+        res = path / "result.json" if path.is_dir() else path
+        d = read_json(res)
+        npz = res.parent / "arrays.npz"
         series = {}
         if npz.exists():
-            with np.load(npz) as z:
+            data = npz.read_bytes()
+            want = d.get(ARRAYS_DIGEST) if isinstance(d, dict) else None
+            if want is not None and hashlib.sha256(data).hexdigest() != want:
+                from .scene import SceneError
+                raise SceneError("result", str(res), f"a result.json beside the arrays.npz written with it ({npz} "
+                                 "is another one: a run was stopped between writing the two; run it again)")
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 series = {k: z[k] for k in z.files if not k.startswith("profile_")}
         d = {k: (float("nan") if v is None and k in _FLOAT_FIELDS else v) for k, v in d.items()}
         known = {f for f in cls.__dataclass_fields__}

@@ -34,6 +34,24 @@ def _step_count(field: str, t: float, dt: float, slack: float = 0.0) -> int:
     return int(math.ceil(n))
 
 
+#: the most layer velocities the profile snapshots of one run may hold (snapshots x n_layers): under
+#: 4 MB of result.json (each snapshot keeps y and v), where --profile-every 1 at 1000 layers wrote 77 MB
+MAX_SNAPSHOT_VALUES = 100_000
+
+
+def _check_snapshots(scene, max_steps: int) -> None:
+    """Refuse (before the first step) ``profile_every`` that would keep more than
+    :data:`MAX_SNAPSHOT_VALUES` layer velocities in snapshots over the run's ``max_steps`` (for a run
+    until steady: its cap)."""
+    from .scene import SceneError
+    n = max_steps // scene.profile_every
+    if n * scene.n_layers > MAX_SNAPSHOT_VALUES:
+        k = int(math.ceil(max_steps * scene.n_layers / MAX_SNAPSHOT_VALUES))
+        raise SceneError("profile_every", scene.profile_every, f"at most {MAX_SNAPSHOT_VALUES} layer velocities in "
+                         f"the snapshots of a run (here {n} snapshots of {scene.n_layers} layers over up to "
+                         f"{max_steps} steps): profile_every >= {k}, or fewer n_layers")
+
+
 def _version() -> str:
     from .version import __version__
     return __version__
@@ -158,6 +176,8 @@ class Run:
         else:
             max_time = scene.max_time or info.default_max_time
             self.max_steps, self.adaptive = _step_count("max_time", max_time, dt), True
+        if scene.profile_every:
+            _check_snapshots(scene, self.max_steps)
         self.min_steps = int(math.ceil(info.min_time / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
         self.wall_seconds = 0.0

@@ -194,15 +194,38 @@ def validate(scene: Scene, methods=None) -> Scene:
         raise SceneError("viscosity_model", s.viscosity_model, "one of fit34, einstein")
     prop = s.proppant
     if prop is not None:
-        try:
-            prop = tuple((float(p[0]), float(p[1])) for p in prop)
-            bad = any(len(p) != 2 for p in s.proppant)
-        except (TypeError, ValueError, IndexError, KeyError):
-            bad = True
-        if bad or not all(math.isfinite(c) for p in prop for c in p):
-            raise SceneError("proppant", s.proppant, "a list of [x, y] pairs of finite numbers")
+        prop = _proppant(prop, kw["radius_ratio"])
     kw["proppant"] = prop
     return replace(s, **kw)
+
+
+def max_disks(radius_ratio: float) -> int:
+    """The most disks of radius ``R = radius_ratio * w`` that fit without overlap in the w x w channel:
+    no packing is denser than the hexagonal one (area fraction pi / sqrt 12), so
+    ``N_p pi R^2 <= pi w^2 / sqrt 12``."""
+    return int(1.0 / (math.sqrt(12.0) * radius_ratio ** 2) + 1e-9)
+
+
+def _proppant(prop, radius_ratio: float) -> tuple:
+    """Explicit disk centres as a tuple of ``(x, y)`` floats: a list of [x, y] pairs of finite numbers
+    (a string is no pair of coordinates: ``["12", "34"]`` is refused, not read as (1, 2), (3, 4)),
+    at most :func:`max_disks` of them (counted before any is read)."""
+    def coord(v):
+        if isinstance(v, (bool, np_bool)) or not isinstance(v, numbers.Real) or not math.isfinite(float(v)):
+            raise ValueError(v)
+        return float(v)
+    allowed = "a list of [x, y] pairs of finite numbers"
+    if isinstance(prop, (str, bytes)) or not hasattr(prop, "__len__"):
+        raise SceneError("proppant", prop, allowed)
+    if len(prop) > max_disks(radius_ratio):
+        raise SceneError("proppant", f"<a list of {len(prop)} disks>", f"at most {max_disks(radius_ratio)} disks "
+                         f"of radius_ratio = {radius_ratio:g} (more do not fit in the channel without overlap)")
+    try:
+        if any(isinstance(p, (str, bytes)) or len(p) != 2 for p in prop):
+            raise ValueError(prop)
+        return tuple((coord(p[0]), coord(p[1])) for p in prop)
+    except (TypeError, ValueError, IndexError, KeyError):
+        raise SceneError("proppant", prop, allowed) from None
 
 
 def scene_from_mapping(data: dict, **overrides) -> Scene:

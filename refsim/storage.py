@@ -1,6 +1,8 @@
 """Files written whole or not at all."""
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import io
 import json
 import os
@@ -108,10 +110,13 @@ def atomic_write_json(path, obj) -> None:
     atomic_write_bytes(path, (text + "\n").encode())
 
 
-def atomic_write_npz(path, **arrays) -> None:
+def atomic_write_npz(path, **arrays) -> str:
+    """Write ``arrays`` to the ``.npz`` file ``path`` atomically; return the SHA-256 (hex) of its bytes."""
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    return hashlib.sha256(data).hexdigest()
 
 
 def read_json(path):
@@ -119,8 +124,130 @@ def read_json(path):
         return json.load(fh)
 
 
+#: the lock file of a folder a run or a sweep is writing into (:func:`folder_lock`)
+LOCK = ".lock"
 #: what a refsim run folder may hold besides temporaries of its own writes
-RUN_FILES = ("result.json", "arrays.npz", "checkpoint.npz", "checkpoint.pkl", "run.png", ".lock")
+RUN_FILES = ("result.json", "arrays.npz", "checkpoint.npz", "checkpoint.pkl", "run.png", LOCK)
+
+
+def as_path(value, field: str = "out") -> Path:
+    """``value`` as a :class:`~pathlib.Path`; anything but a str or path-like (an integer would name a
+    file descriptor) is a :class:`refsim.SceneError` naming ``field``."""
+    if not isinstance(value, (str, os.PathLike)):
+        from .scene import SceneError
+        raise SceneError(field, value, "a path (str or os.PathLike)")
+    return Path(value)
+
+
+def writable_folder(out, field: str = "out") -> Path:
+    """Create the folder ``out`` if needed and make sure this process can write there (probed by
+    writing and removing a file), before any work; returns it as a Path.  Refused (a
+    :class:`refsim.SceneError` naming ``field``, exit 2): not a path, a file or a dangling symbolic
+    link of that name, a folder that cannot be created or written."""
+    from .scene import SceneError
+    out = as_path(out, field)
+    if out.is_symlink() and not out.exists():
+        raise SceneError(field, str(out), "a folder (a dangling symbolic link of that name exists)")
+    if out.exists() and not out.is_dir():
+        raise SceneError(field, str(out), "a folder (a file of that name exists)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SceneError(field, str(out), f"a folder refsim can create and write ({exc.strerror or exc})") from None
+    return out
+
+
+def writable_file(path, field: str) -> Path:
+    """Check before any work that the file ``path`` can be written (atomically, by :func:`atomic_write`):
+    it is no folder and its folder passes :func:`writable_folder` (created if missing)."""
+    from .scene import SceneError
+    p = as_path(path, field)
+    if p.is_dir():
+        raise SceneError(field, str(path), "a file (a folder of that name exists)")
+    try:
+        writable_folder(p.parent, field)
+    except SceneError as exc:
+        raise SceneError(field, str(path), f"a file in {exc.allowed} ({p.parent})") from None
+    return p
+
+
+def _lock_pid(path: Path):
+    """The pid written in the lock file ``path``, or None."""
+    try:
+        return int(path.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # e.g. another user's process: alive
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def folder_lock(out, what: str = "refsim run"):
+    """Hold ``out/.lock`` (holding this process's pid) while a run or a sweep writes into the existing
+    folder ``out``; another one is refused with a :class:`refsim.SceneError` naming the folder and the
+    pid that holds it (exit 2).  The lock is an ``flock`` the OS drops when its process dies, even by
+    ``kill -9``, so a lock file a dead process left behind is stale and taken over; where there is no
+    ``flock`` (Windows) a lock file whose pid is not alive is.  The file is removed on release."""
+    from .scene import SceneError
+    out = Path(out)
+    path = out / LOCK
+
+    def refuse(pid):
+        holder = "another process" if pid is None else f"process {pid}"
+        raise SceneError("out", str(out), f"a folder no other {what} is running in ({holder} holds {path}; "
+                         "wait for it to end or stop it, or choose another --out)")
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    while True:
+        if fcntl is None:
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
+            except FileExistsError:
+                pid = _lock_pid(path)
+                if pid is not None and _pid_alive(pid):
+                    refuse(pid)
+                path.unlink(missing_ok=True)         # stale: its process is gone
+                continue
+            fh = os.fdopen(fd, "r+")
+            break
+        fh = open(path, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            refuse(_lock_pid(path))
+        try:
+            same = os.path.samestat(os.fstat(fh.fileno()), os.stat(path))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        fh.close()           # its holder removed it as we opened it: take the new one
+    try:
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        yield path
+    finally:
+        try:
+            path.unlink()
+        except OSError:
+            pass
+        fh.close()
 
 
 def check_out_folder(out, scene, overwrite: bool = False) -> None:
@@ -130,15 +257,11 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
     (a :class:`refsim.SceneError`, exit 2) are: a file or a dangling symlink of that name, a folder
     holding another scene's result or a stopped run (continue it with ``--resume``) unless
     ``overwrite``, a non-empty folder that is no refsim run folder (unless ``overwrite``), and a folder
-    that cannot be created or written (probed by writing and removing a file).  Temporaries a killed
+    that cannot be created or written (:func:`writable_folder`).  Temporaries a killed
     write left behind are removed."""
     from .scene import SceneError
-    out = Path(out)
-    if out.is_symlink() and not out.exists():
-        raise SceneError("out", str(out), "a folder (a dangling symbolic link of that name exists)")
-    if out.exists() and not out.is_dir():
-        raise SceneError("out", str(out), "a folder (a file of that name exists)")
-    if out.exists() and not overwrite:
+    out = writable_folder(out)
+    if not overwrite:
         names = [p.name for p in out.iterdir() if not (p.name.startswith(".") and p.name.endswith(".tmp"))]
         foreign = sorted(n for n in names if n not in RUN_FILES)
         if foreign:
@@ -160,13 +283,6 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
         if (out / LEGACY_CHECKPOINT).exists():
             raise SceneError("out", str(out), f"a folder without the {LEGACY_CHECKPOINT} of an older refsim "
                              "(which cannot be resumed: delete it, or --overwrite)")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise SceneError("out", str(out), f"a folder refsim can create and write ({exc.strerror or exc})") from None
     for tmp in list(out.glob(".*.tmp")):
         try:
             tmp.unlink()

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import api
 from .scene import SceneError, saved_scene
-from .storage import atomic_write_json, read_json
+from .storage import as_path, atomic_write_json, folder_lock, read_json, writable_folder
 from .summary import fits, summary_rows, write_csv
 
 SWEEP_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
@@ -98,6 +98,8 @@ def define_sweep(methods, concentrations, seeds, *, particles=(2500,), body_forc
     ``fields`` are Scene fields shared by every run (``rtol=``, ``max_time=``, ...).
     c = 0 is added when missing (the reference of mu_rel); ``notes`` (a list) is told so.
     """
+    if isinstance(seeds, (float, np.floating, str, bool, np.bool_)):   # 2.0: two seeds, or the seed 2?
+        raise SceneError("seeds", seeds, "a number of seeds K (an int), or a list of integer seeds")
     methods = _as_list("method", methods, str, "method names, e.g. pd,sph")
     conc = _as_list("concentrations", concentrations, float, "numbers, e.g. 0,0.1,0.2")
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
@@ -175,8 +177,8 @@ def check_folder(out, spec, overwrite=False) -> None:
             raise SceneError("out", str(out), "a new or empty folder, or a sweep folder (holding sweep.json)")
         return
     try:
-        old = read_json(pf)["plan"]
-    except (OSError, ValueError, KeyError):
+        old = read_sweep(out)
+    except SceneError:
         raise SceneError("out", str(out), f"a sweep folder with a readable {SWEEP_FILE} (or --overwrite)") from None
     if old != spec and not sweep_grows(old, spec):
         raise SceneError("out", str(out), "a folder of the same sweep spec, or of one it extends ("
@@ -192,6 +194,18 @@ def load_done(folder, scene: dict):
     except Exception:  # missing, truncated, unreadable: not done
         return None
     return res if saved_scene(res.scene) == saved_scene(scene) else None
+
+
+def check_run_folder(folder) -> None:
+    """Before any work: the place of a run of the sweep that is still to do must be missing or a real
+    folder, since the run deletes and rewrites it.  A file or a symbolic link there (to a folder that
+    is not the sweep's to delete) would fail that run on every re-run: refused (:class:`SceneError`,
+    exit 2) with the path to delete."""
+    folder = Path(folder)
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        what = f"a symbolic link to {os.readlink(folder)}" if folder.is_symlink() else "a file"
+        raise SceneError("out", str(folder.parent.parent), f"a sweep folder whose {RUNS_DIR}/{folder.name} is a run "
+                         f"folder of the sweep, not {what}: delete it (rm {folder}) and run the same command again")
 
 
 def run_one(kw: dict, folder: str):
@@ -333,7 +347,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     notes: list = []
     spec = define_sweep(methods, concentrations, seeds, particles=particles, body_forces=body_forces,
                      seed_start=seed_start, notes=notes, **fields)
-    out = Path(out)
+    out = as_path(out, "out")
     check_folder(out, spec, overwrite)
     say = _printer(progress)
     for n in notes:
@@ -342,9 +356,13 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
              for kw in sweep_scenes(spec)]
     fresh = overwrite and (out / SWEEP_FILE).exists()
     todo = [(k, kw) for k, kw in tasks if fresh or load_done(out / RUNS_DIR / k, _scene_dict(kw)) is None]
+    if not fresh:
+        for k, _ in todo:
+            check_run_folder(out / RUNS_DIR / k)
     ex = _Executor(workers, scheduler, executor, len(todo)) if todo else None
     try:
-        with _lock(out):
+        writable_folder(out)              # created and probed before any run starts
+        with folder_lock(out, "sweep"):     # two sweeps never run in one folder at once
             for tmp in [*out.glob(f".{SWEEP_FILE}.*.tmp"), *out.glob(f".{SUMMARY_FILE}.*.tmp")]:
                 tmp.unlink(missing_ok=True)  # left by a sweep killed while writing
             if fresh:
@@ -407,22 +425,6 @@ def _run_all(ex, todo, out, total, progress, say) -> list:
     return failed
 
 
-def _lock(out):
-    """Hold ``DIR/.lock`` for the sweep's lifetime (released by the OS even on ``kill -9``), so two sweeps
-    never run in one folder at once."""
-    out.mkdir(parents=True, exist_ok=True)
-    fh = open(out / ".lock", "a")
-    try:
-        import fcntl
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except ImportError:  # no fcntl (Windows): no lock
-        pass
-    except OSError:
-        fh.close()
-        raise SceneError("out", str(out), "a folder no other sweep is running in (one is running now)") from None
-    return fh
-
-
 def _printer(progress):
     if progress is True:
         return lambda msg: print(msg, file=sys.stderr, flush=True)
@@ -430,11 +432,29 @@ def _printer(progress):
 
 
 # --------------------------------------------------------------------------- reading back
+#: the lists of a sweep's spec (:func:`define_sweep`), besides its ``fields``
+SPEC_LISTS = ("methods", "concentrations", "seeds", "particles", "body_forces")
+
+
 def read_sweep(out) -> dict:
+    """The spec in ``out/sweep.json``, checked as :func:`define_sweep` checks a new one: a missing,
+    unreadable or malformed file (another shape, missing keys, wrong types, a value no run may
+    have) is a :class:`SceneError` (exit 2) saying what is wrong."""
+    path = Path(out) / SWEEP_FILE
     try:
-        return read_json(Path(out) / SWEEP_FILE)["plan"]
-    except (OSError, ValueError, KeyError):
+        spec = read_json(path)["plan"]
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
         raise SceneError("sweep folder", str(out), f"a folder holding a sweep ({SWEEP_FILE})") from None
+    try:
+        if not isinstance(spec, dict) or not isinstance(spec.get("fields"), dict) or \
+                not all(isinstance(spec.get(k), list) for k in SPEC_LISTS) or set(spec["fields"]) - set(RUN_FIELDS):
+            raise SceneError("plan", type(spec).__name__, f"a table of the lists {', '.join(SPEC_LISTS)} "
+                             "and the table fields")
+        define_sweep(spec["methods"], spec["concentrations"], spec["seeds"], particles=spec["particles"],
+                     body_forces=spec["body_forces"], **spec["fields"])
+    except SceneError as exc:
+        raise SceneError("sweep folder", str(out), f"a folder holding a well-formed {SWEEP_FILE} ({path}: {exc})") from None
+    return spec
 
 
 def results(out, spec=None) -> list:
@@ -459,4 +479,5 @@ def summarize(out) -> list:
 def fit_sweep(out) -> dict:
     """The fits of ``refsim fit`` for the sweep in ``out`` (:func:`refsim.summary.fits`)."""
     spec = read_sweep(out)
-    return fits(spec, summary_rows(results(out, spec), with_body_force=True))
+    items = results(out, spec)
+    return fits(spec, summary_rows(items, with_body_force=True), items=items)

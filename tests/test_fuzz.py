@@ -124,3 +124,54 @@ def test_output_folders_never_mixed(tmp_path, capsys):
     assert rc == 2 and "out" in capsys.readouterr().err
     assert cli.main(["run", "--method", "analytic", "--concentration", "0.2", "--out", str(out),
                      "--quiet", "--overwrite"]) == 0
+
+
+def _valid_sweep_json():
+    from refsim.sweep import define_sweep
+    return {"plan": define_sweep("analytic", [0.0, 0.1], 2), "runs": 4, "refsim_version": "x"}
+
+
+MALFORMED_SWEEPS = {
+    "a list": [],
+    "plan a list": {"plan": []},
+    "plan a string": {"plan": "pd"},
+    "no seeds": {"plan": {k: v for k, v in _valid_sweep_json()["plan"].items() if k != "seeds"}},
+    "no fields": {"plan": {k: v for k, v in _valid_sweep_json()["plan"].items() if k != "fields"}},
+    "seeds a string": {"plan": {**_valid_sweep_json()["plan"], "seeds": "abc"}},
+    "seeds of strings": {"plan": {**_valid_sweep_json()["plan"], "seeds": ["a"]}},
+    "methods a number": {"plan": {**_valid_sweep_json()["plan"], "methods": 3}},
+    "unknown method": {"plan": {**_valid_sweep_json()["plan"], "methods": ["lbm"]}},
+    "nested concentrations": {"plan": {**_valid_sweep_json()["plan"], "concentrations": [[0.0]]}},
+    "fields a list": {"plan": {**_valid_sweep_json()["plan"], "fields": [1]}},
+    "a field named like a list": {"plan": {**_valid_sweep_json()["plan"], "fields": {"seeds": 2}}},
+    "bad field value": {"plan": {**_valid_sweep_json()["plan"], "fields": {"rtol": "x"}}},
+    "fractional particles": {"plan": {**_valid_sweep_json()["plan"], "particles": [900.5]}},
+    "body forces of text": {"plan": {**_valid_sweep_json()["plan"], "body_forces": ["g"]}},
+}
+
+
+@pytest.mark.parametrize("name", sorted(MALFORMED_SWEEPS))
+def test_fit_on_a_malformed_sweep_json_is_one_line(tmp_path, capsys, name):
+    """`refsim fit` on a sweep.json of the wrong shape, missing keys or wrong types: exit 2, one line
+    naming the file (they were tracebacks: TypeError, KeyError, AttributeError)."""
+    (tmp_path / "sweep.json").write_text(json.dumps(MALFORMED_SWEEPS[name]))
+    assert cli.main(["fit", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("refsim: error: sweep folder") and "sweep.json" in err, err
+
+
+@pytest.mark.property
+@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(["methods", "concentrations", "seeds", "particles", "body_forces", "fields"]),
+       st.recursive(st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=4),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
+                    max_leaves=6))
+def test_fit_never_tracebacks_on_a_mutated_sweep_json(tmp_path_factory, capsys, key, value):
+    d = tmp_path_factory.mktemp("sweepjson")
+    doc = _valid_sweep_json()
+    doc["plan"][key] = value
+    (d / "sweep.json").write_text(json.dumps(doc))
+    rc = cli.main(["fit", str(d)])
+    err = capsys.readouterr().err
+    assert rc in (0, 2), err
+    assert rc == 0 or err.count("\n") == 1, err

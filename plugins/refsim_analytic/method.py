@@ -38,6 +38,9 @@ class AnalyticMethod(Method):
     label, color = "analytic", "tab:green"
 
     def validate(self, scene) -> None:
+        if scene.proppant is not None:   # the closed form knows c, not where disks are: never ignore them
+            raise SceneError("proppant", scene.proppant, "no explicit disks with the analytic method (a closed "
+                             "form of the concentration: give concentration instead, or a particle method)")
         if scene.carrier == "power-law" and (scene.concentration > 0 or scene.proppant):
             raise SceneError("carrier", scene.carrier, "newtonian when c > 0 (no closed form for a suspension "
                              "in a power-law carrier; the power-law carrier alone, c = 0, has (9)-(10))")

@@ -33,6 +33,11 @@ def cmd_bench(a) -> int:
             raise SceneError("methods", m, "particle methods among " + ", ".join(registry.particle_methods()))
     if a.work_precision and not a.out:
         raise SceneError("--out", None, "a folder for the work-precision PNG and CSV")
+    from ..storage import writable_file, writable_folder
+    if a.json:                          # a bad target is refused before the work, not after
+        writable_file(a.json, "--json")
+    if a.work_precision:
+        writable_folder(a.out, "--out")
     sizes = (2500, 10000) if a.quick else SIZES + (LARGE if a.large else ())
     seconds = 2.0 if a.quick else 6.0
     concs = (0.15,) if a.quick else (0.0, 0.15)
@@ -50,7 +55,6 @@ def cmd_bench(a) -> int:
         atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
                                    "machine": {"python": sys.version.split()[0], "numpy": np.__version__}})
     if a.work_precision:
-        Path(a.out).mkdir(parents=True, exist_ok=True)
         wp = work_precision(quick=a.quick, out=a.out,
                             progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
         print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")

@@ -30,6 +30,8 @@ def add_parser(sub) -> None:
 
 def cmd_reproduce(a) -> int:
     workers = count(a.workers, "--workers") if a.workers else None
+    from ..storage import writable_folder
+    writable_folder(a.out, "--out")     # a file or an unwritable folder: refused before the work
     try:
         reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler, existing=a.existing)
     except SweepError as exc:
