@@ -15,9 +15,10 @@ from .state import FLUID, PROPPANT, WALL
 #: pairs per block of the pair arithmetic.  A force pass keeps about a dozen block-sized float64
 #: temporaries live; at 32768 pairs they take 256 kB each, 3 MB together, so the working set sits
 #: in a 1-4 MB L2 (2 MB on the machine of issue 18) and is at worst an L3 hit elsewhere.  The time
-#: of a step is flat from 16384 to 65536 there (benchmarks/vs_reference.py --chunk compares block
-#: sizes) and rises only for whole arrays (the temporaries then stream through memory), so the
-#: default sits in the middle of the flat range.  At N <= 3e3 every pass is one block.
+#: of a step is flat from 8192 to 32768 there and slower at 131072 (``python -m refsim.against_reference
+#: --chunk 32768,8192,131072``, N = 4e4, c = 0.15, 5 rounds: SPH 0.83, 0.76, 0.74 and PD 0.85, 0.88, 0.79
+#: of the reference step), and rises for whole arrays (the temporaries then stream through memory),
+#: so the default sits at the top of the flat range.  At N <= 3e3 every pass is one block.
 CHUNK = 32768
 
 

@@ -5,7 +5,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from ..bench import LARGE, SIZES, throughput, work_precision
 from .. import registry
@@ -23,6 +22,11 @@ def add_parser(sub):
                    help="also run the work-precision study (writes PNG and CSV to --out)")
     p.add_argument("--out", default=None, help="folder for work_precision.png/csv")
     p.add_argument("--json", default=None, help="write {'runs': [...]} to this file")
+    p.add_argument("--reference", default=None, metavar="DIR",
+                   help="instead: time the reference NumPy step in DIR (its bench.py, mkcfg.py) and refsim's step "
+                        "at N = 4e4, c = 0.15 alternately, pinned to one core, and print the ratios "
+                        "(refsim.against_reference)")
+    p.add_argument("--rounds", type=int, default=5, help="with --reference: A B rounds (default 5)")
     p.set_defaults(func=cmd_bench)
 
 
@@ -38,6 +42,18 @@ def cmd_bench(a) -> int:
         writable_file(a.json, "--json")
     if a.work_precision:
         writable_folder(a.out, "--out")
+    from ..machine import describe, machine_info
+    if a.reference:
+        ref = Path(a.reference)
+        if not ((ref / "bench.py").is_file() and (ref / "mkcfg.py").is_file()):
+            raise SceneError("--reference", a.reference, "a folder holding the reference step's bench.py and mkcfg.py "
+                             "(e.g. ../shared/bench-reference)")
+        if not 1 <= a.rounds <= 100:
+            raise SceneError("--rounds", a.rounds, "a number of rounds from 1 to 100")
+        from ..against_reference import main as against_reference
+        return against_reference([str(ref), "--rounds", str(a.rounds), "--methods", ",".join(ms)]
+                                 + (["--json", a.json] if a.json else []))
+    print(f"machine: {describe()}")
     sizes = (2500, 10000) if a.quick else SIZES + (LARGE if a.large else ())
     seconds = 2.0 if a.quick else 6.0
     concs = (0.15,) if a.quick else (0.0, 0.15)
@@ -53,7 +69,7 @@ def cmd_bench(a) -> int:
         keys = ("method", "n_particles", "concentration", "particle_steps_per_second", "pairs_per_particle",
                 "steps_per_rebuild", "peak_rss_mb")
         atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
-                                   "machine": {"python": sys.version.split()[0], "numpy": np.__version__}})
+                                   "machine": machine_info()})
     if a.work_precision:
         wp = work_precision(quick=a.quick, out=a.out,
                             progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))

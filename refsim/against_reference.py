@@ -1,9 +1,11 @@
-"""refsim's step against the reference NumPy step, alternated in one run (A B A B), one core.
+"""refsim's step against the reference NumPy step, alternated in one run (A B A B), one core:
+``refsim bench --reference DIR``, or
 
-    python benchmarks/vs_reference.py [REFERENCE_DIR] [--rounds 5] [--particles 40000]
-                                      [--concentration 0.15] [--methods sph,pd] [--chunk 32768,16384]
+    python -m refsim.against_reference [REFERENCE_DIR] [--rounds 5] [--particles 40000]
+                                       [--concentration 0.15] [--methods sph,pd] [--chunk 32768,16384]
 
-REFERENCE_DIR defaults to ``../shared/bench-reference`` relative to the repository.  The script
+REFERENCE_DIR (a folder holding the reference's ``bench.py`` and ``mkcfg.py``) defaults to
+``../shared/bench-reference`` relative to the repository.  It
 
 1. builds the reference's configurations with its ``mkcfg.py`` in a temporary folder;
 2. builds refsim's channel scene (walls, proppant at ``--concentration``) once per method and
@@ -114,7 +116,7 @@ def main(argv=None) -> int:
         subprocess.run([sys.executable, str(ref / "mkcfg.py")], env=env, check=True, capture_output=True)
         n_ref = {2500: 2500, 10000: 10000, 40000: 40000, 160000: 160000}.get(a.particles)
         if n_ref is None:
-            raise SystemExit(f"--particles must be one of the reference's sizes 2500, 10000, 40000, 160000")
+            raise SystemExit("--particles must be one of the reference's sizes 2500, 10000, 40000, 160000")
         pk = {}
         for m in methods:
             pk[m] = tmp / f"refsim_{m}.pkl"
@@ -127,7 +129,7 @@ def main(argv=None) -> int:
                               "chunk=32768", f"steps={a.steps}", f"reps={a.reps}"], env)
                 rows.setdefault(("reference", m, 0), []).append(r)
                 for ch in chunks:
-                    r = run_json([sys.executable, str(Path(__file__).resolve()), "--child", m, str(pk[m]),
+                    r = run_json([sys.executable, "-m", "refsim.against_reference", "--child", m, str(pk[m]),
                                   str(a.steps), str(a.reps), str(ch)], env)
                     rows.setdefault(("refsim", m, ch), []).append(r)
             print(f"round {k + 1}/{a.rounds}: " + ", ".join(
