@@ -155,10 +155,10 @@ def power_law(profiles, fluxes, path, caption=None) -> None:
 
 
 def rheology(series, path, caption=None) -> None:
-    """Suspension rheology from (13): behaviour index n and relative consistency M / M_f against c,
-    each point the mean over seeds with its interval; n = 1 (Newtonian) and, for M / M_f, the fit (34)
-    and the 2D Einstein line (1).  ``series``: ``[(label, c, n, (n_lo, n_hi), M_rel, (M_lo, M_hi), colour,
-    marker)]`` with the interval bounds as arrays."""
+    """Suspension rheology from (13): behaviour index n and the relative viscosity at the carrier's wall
+    shear rate against c, each point the mean over seeds with its interval; n = 1 (Newtonian) and, for
+    the viscosity, the fit (34) and the 2D Einstein line (1).  ``series``: ``[(label, c, n, (n_lo, n_hi),
+    mu_rel, (lo, hi), colour, marker)]`` with the interval bounds as arrays."""
     from .theory import einstein as _einstein, fit34 as _fit34
     fig, (a1, a2) = _figure(2, size=(5.2, 4.0))
     cmax = max([0.5] + [float(np.max(s[1])) for s in series if len(s[1])])
@@ -176,8 +176,8 @@ def rheology(series, path, caption=None) -> None:
     hi = max([1.2] + [float(np.max(s[3][1])) for s in series if len(s[1])])
     a1.set(xlabel="proppant concentration c", ylabel="behaviour index n of (13)",
            title="n(c): seed-by-seed fits, 95 % interval over seeds", ylim=(max(lo, 0.0) - 0.05, min(hi, 2.5) + 0.05))
-    a2.set(xlabel="proppant concentration c", ylabel=r"$M(c) / M_f$ (consistency of (13))", yscale="log",
-           title="M(c) relative to the carrier")
+    a2.set(xlabel="proppant concentration c", ylabel=r"$\mu_s / \mu_f$ at the carrier's wall shear rate",
+           title=r"$M_s \dot\gamma^{n_s - 1} / M_f \dot\gamma^{n_f - 1}$ (13), 95 % interval")
     a1.legend(fontsize=7)
     a2.legend(fontsize=7)
     save(fig, path, caption)

@@ -461,7 +461,11 @@ def rheology(p, out, stream=None, **executor):
     ``DIR/rheology_<method>[...]`` over ``rheology_concentrations`` x the method's default body force
     times ``rheology_force_factors`` (a decade) x seeds; (13) fitted seed by seed
     (:func:`refsim.summary.fits`), n(c) and M(c) with their 95 % intervals over seeds, the Peclet and
-    Reynolds numbers of the points.  Writes ``rheology.png`` and ``rheology.csv``."""
+    Reynolds numbers of the points, and the relative viscosity M_s gamma^(n_s - 1) / (M_f gamma^(n_f - 1))
+    at one shear rate, the carrier's wall shear rate at the default body force (M alone is not
+    comparable once n differs from the carrier's: its units change).  Writes ``rheology.png`` and
+    ``rheology.csv``."""
+    from .analysis import interval_over_seeds
     from .summary import fits
     stream = stream or sys.stdout
     failures = executor.pop("failures", None)
@@ -471,8 +475,8 @@ def rheology(p, out, stream=None, **executor):
     print(f"rheology (13), N = {N}: n and M fitted seed by seed over body forces g0 x "
           f"{', '.join(f'{x:.3g}' for x in p['rheology_force_factors'])}; mean [95 % interval] over "
           f"{p['rheology_seeds']} seeds", file=stream)
-    print(f"{'method':<22}{'c':>6}{'seeds':>6}{'n':>8}{'  n interval':<20}{'M/M_f':>9}{'  M/M_f interval':<22}"
-          f"{'Pe':>16}{'Re':>14}", file=stream)
+    print(f"{'method':<22}{'c':>6}{'seeds':>6}{'n':>8}{'  n interval':<20}{'mu_rel':>9}{'  mu_rel interval':<22}"
+          f"{'Pe':>16}{'Re':>14}   (mu_rel = mu_s / mu_f at the carrier's wall shear rate at g0)", file=stream)
     for k, entry in enumerate(p["rheology_carriers"]):
         m = entry["method"]
         carrier = {key: v for key, v in entry.items() if key != "method"}
@@ -493,34 +497,42 @@ def rheology(p, out, stream=None, **executor):
         ref = next((f for f in entries if f["concentration"] == 0.0), None)
         if ref is None:
             continue
+        # M of a suspension whose n differs from the carrier's has other units: compare viscosities
+        # M gamma^(n - 1) at one shear rate, the carrier's wall shear rate at the default body force
+        w = float(np.mean([r.channel_width for _, r in items if r is not None]))
+        f_ref = float(np.median([r.f_p for kw, r in items if r is not None and kw["concentration"] == 0.0]))
+        gamma_ref = (0.5 * f_ref * w / ref["M_seeds"]) ** (1.0 / ref["n_seeds"])
+        mu_f = float(np.exp(np.mean([math.log(M * gamma_ref ** (n - 1.0))
+                                     for n, M in zip(ref["n_per_seed"], ref["M_per_seed"])])))
         label = registry.label(m) + ("" if not carrier else f", power-law carrier n = {carrier['behavior_index']:g}")
         cs, ns, nlo, nhi, ms, mlo, mhi = ([] for _ in range(7))
         for f in entries:
-            m_rel, m_lo, m_hi = (f[key] / ref["M_seeds"] for key in ("M_seeds", "M_lo", "M_hi"))
+            per_seed = [M * gamma_ref ** (n - 1.0) / mu_f for n, M in zip(f["n_per_seed"], f["M_per_seed"])]
+            iv = interval_over_seeds(per_seed, log=True)
             pe, re_ = f.get("peclet_range"), f.get("reynolds_range")
             pe_txt = "-" if not pe else "inf (athermal)" if pe[0] == math.inf else f"{pe[0]:.3g}-{pe[1]:.3g}"
             re_txt = "-" if not re_ else f"{re_[0]:.3g}-{re_[1]:.3g}"
             print(f"{label:<22}{f['concentration']:>6.3g}{f['seeds']:>6}{f['n_seeds']:>8.3f}"
-                  f"  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<2}{m_rel:>9.3f}  [{m_lo:.3f}, {m_hi:.3f}]{'':<4}"
+                  f"  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<2}{iv.mean:>9.3f}  [{iv.lo:.3f}, {iv.hi:.3f}]{'':<4}"
                   f"{pe_txt:>16}{re_txt:>14}", file=stream)
             table.append((m, entry.get("carrier", "newtonian"), entry.get("behavior_index", 1.0), N,
                           f["concentration"], f["seeds"], f["n_seeds"], f["n_lo"], f["n_hi"], f["M_seeds"], f["M_lo"],
-                          f["M_hi"], m_rel, m_lo, m_hi, *(pe or ("", "")), *(re_ or ("", ""))))
+                          f["M_hi"], gamma_ref, iv.mean, iv.lo, iv.hi, *(pe or ("", "")), *(re_ or ("", ""))))
             cs.append(f["concentration"])
             ns.append(f["n_seeds"])
             nlo.append(max(f["n_lo"], -1.0))
             nhi.append(min(f["n_hi"], 5.0))
-            ms.append(m_rel)
-            mlo.append(m_lo)
-            mhi.append(m_hi)
+            ms.append(iv.mean)
+            mlo.append(iv.lo)
+            mhi.append(iv.hi)
         series.append((label, cs, ns, (nlo, nhi), ms, (mlo, mhi), registry.color(m, k), "osd^v"[k % 5]))
     if series:
         plots.rheology(series, Path(out) / "rheology.png",
                        f"Suspension rheology from (13), N = {N}, {p['rheology_seeds']} seeds per point"
                        + (" - SOME RUNS FAILED" if failures else ""))
     _write_csv(Path(out) / "rheology.csv", ["method", "carrier", "carrier_n", "n_particles", "concentration", "seeds",
-                                             "n", "n_lo", "n_hi", "M", "M_lo", "M_hi", "M_rel", "M_rel_lo",
-                                             "M_rel_hi", "peclet_min", "peclet_max", "reynolds_min",
+                                             "n", "n_lo", "n_hi", "M", "M_lo", "M_hi", "gamma_ref", "mu_rel",
+                                             "mu_rel_lo", "mu_rel_hi", "peclet_min", "peclet_max", "reynolds_min",
                                              "reynolds_max"], table)
     return table
 

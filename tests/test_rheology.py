@@ -112,5 +112,5 @@ def test_reproduce_rheology_draws_n_and_m_against_c(tmp_path, monkeypatch, capsy
     assert [float(r["concentration"]) for r in rows] == [0.0, 0.3, 0.5]
     for r in rows:
         assert abs(float(r["n"]) - 1) < 1e-9 and int(r["seeds"]) == 2
-        assert float(r["M_rel"]) == pytest.approx(theory.fit34(float(r["concentration"])), rel=1e-9)
+        assert float(r["mu_rel"]) == pytest.approx(theory.fit34(float(r["concentration"])), rel=1e-9)
     assert "rheology (13)" in capsys.readouterr().out
