@@ -54,8 +54,9 @@ PRESETS = {
         "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
         "rheology_seeds": 3,
         "rheology_rtol": 0.08,
-        "rheology_carriers": [{"method": "pd"}, {"method": "sph"},
-                              {"method": "sph", "carrier": "power-law", "behavior_index": 0.5}],
+        # the power-law carrier (n = 0.5: a 2.5x smaller step, 60 s a run here) is in --full only: with
+        # it the quick figure would take 25 min instead of about 7 on the 2-core machine
+        "rheology_carriers": [{"method": "pd"}, {"method": "sph"}],
     },
     "full": {  # the paper's sizes, (30): N = 4e4, 5 seeds; figure 7 also at 8e4
         "methods": ["pd", "sph"],
