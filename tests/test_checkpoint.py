@@ -414,9 +414,8 @@ def test_every_piece_of_state_is_restored(tmp_path, cache):
         for k in arrays:
             assert arrays[k].dtype == arrays2[k].dtype
             np.testing.assert_array_equal(arrays[k], arrays2[k])
-        if hasattr(back.sim, "channel"):     # SPH: shared objects stay shared
-            assert back.sim.channel.bodies is back.sim.bodies is back.sim.forces[0].bodies
-            assert back.sim.channel.state is back.sim.state
+        if getattr(back.sim.forces[0], "bodies", None) is not None:     # SPH: shared objects stay shared
+            assert back.sim.forces[0].bodies is back.sim.bodies
         assert back.sim._last_good["step"] == 130
         assert back.sim.nlist.pairs is not None
         np.testing.assert_array_equal(back.sim.nlist.pairs.i, run.sim.nlist.pairs.i)

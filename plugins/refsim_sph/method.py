@@ -293,7 +293,6 @@ class SPHMethod(Method):
             # fluid between disks is damped and held more stiffly than dt_limits assume: check
             # the local leap-frog bound every few steps and sub-step where it is crossed
             sim.stability_every = STABILITY_EVERY
-        sim.channel = ch
         return sim
 
 
