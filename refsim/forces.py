@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .interfaces import ForceModel
+from .theory import t_star
 from .state import FLUID, PROPPANT, WALL
 
 
@@ -138,7 +139,7 @@ class SplineForce(ForceModel):
         self.b = (13.0 / 7.0) ** (1.0 / 6.0) * self.a
         self.kinds = tuple(kinds)
         self.typical_spacing = self.a          # for the verification kit
-        self.typical_dt = 0.01 * 2 * np.pi * np.sqrt(self.a / (6 * self.f))  # 0.01 t* at unit mass
+        self.typical_dt = 0.01 * t_star(1.0, self.a, self.f)  # 0.01 t* (26) at unit mass
         #: return the potential energy from add_forces (costly; for diagnostics and tests)
         self.compute_energy = False
 

@@ -95,7 +95,9 @@ class Simulation:
     thermostat : Thermostat or None
     bodies : RigidBodies or None
     body_force : float
-        Body force per unit mass along x (``g`` of eq. 15/27), applied to mobile particles.
+        Body force per unit mass along x applied to every mobile particle: ``g`` of (15), for a
+        suspension the renormalised ``g = g0 rho_f / rho_s`` of (33) (a scene's ``body_force`` is the
+        fluid's ``g0``; ``Result.body_force`` reports this ``g``).
     skin : float
         Verlet skin of the neighbour list.
     rng : numpy.random.Generator

@@ -2,6 +2,7 @@
 (no plugin physics), so that the run loop, stopping rule and checkpoints are tested on their own."""
 import numpy as np
 
+from refsim import theory
 from refsim.channel import build_channel, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method, RunInfo
@@ -29,7 +30,7 @@ class Toy(Method):
         forces = [SplineForce(a, f, 2.1 * a)]
         if ch.bodies is not None:
             forces.append(SplineForce(a, f, a, kinds=((PROPPANT, PROPPANT),)))
-        tstar = 2 * np.pi * np.sqrt(m * a / (6 * f))
+        tstar = theory.t_star(m, a, f)
         info = dict(channel_width=ch.w, f_p=ch.rho_f * 1e-3, density=ch.rho_s, concentration=ch.concentration,
                     n_proppant=ch.n_proppant, default_max_time=50.0, min_time=5.0, y_bounds=ch.y_bounds,
                     overlap_tolerance=0.5 * a, relaxation_time=None)
