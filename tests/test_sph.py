@@ -412,14 +412,14 @@ def test_c0_steady_profile_is_poiseuille_with_the_prescribed_viscosity():
     res = refsim.run(method="sph", n_particles=900, time=1300.0, n_layers=15)
     par, w = res.parameters, res.channel_width
     y, v = np.array(res.profile["y"]), np.array(res.profile["v"])
-    vm = par.g0 * w * w / (8 * par.nu)
+    vm = par["g0"] * w * w / (8 * par["nu"])
     vex = _layer_exact(w, len(y), vm)
     assert np.sqrt(np.mean((v - vex) ** 2)) < 0.003 * vm
     assert np.abs(v - vex).max() < 0.005 * vm
-    assert res.mu_eff == pytest.approx(par.mu0, rel=0.005)
+    assert res.mu_eff == pytest.approx(par["mu0"], rel=0.005)
     fit = analysis.fit_parabola(y - w / 2, v)
-    assert abs(fit.zeros[0] + w / 2) < 0.05 * par.a and abs(fit.zeros[1] - w / 2) < 0.05 * par.a
-    assert res.hydrodynamic_width == pytest.approx(w, abs=0.1 * par.a)
+    assert abs(fit.zeros[0] + w / 2) < 0.05 * par["a"] and abs(fit.zeros[1] - w / 2) < 0.05 * par["a"]
+    assert res.hydrodynamic_width == pytest.approx(w, abs=0.1 * par["a"])
 
 
 @pytest.mark.slow
