@@ -450,11 +450,16 @@ def _carrier_folder(entry) -> str:
     return name
 
 
-def _default_body_force(method, n_particles, **carrier) -> float:
+def _default_body_force(method, n_particles, **carrier) -> tuple[float, dict]:
     """The method's own body force per unit mass at N (what a scene without ``body_force`` gets):
-    f_p / rho_s of a one-step run at c = 0, where rho_s = rho_f."""
+    f_p / rho_s of a one-step run at c = 0, where rho_s = rho_f; and the carrier fields to sweep with.
+    A power-law carrier without a consistency gets the one of that run, fixed: its default M is matched
+    to the wall stress of each body force (the Newtonian wall viscosity), which would make every
+    body force its own fluid and (13) return n = 1."""
     res = api.run(method=method, n_particles=n_particles, concentration=0.0, steps=1, **carrier)
-    return float(res.f_p / res.density)
+    if carrier.get("carrier", "newtonian") != "newtonian" and carrier.get("consistency") is None:
+        carrier = dict(carrier, consistency=float(f"{res.parameters['consistency']:.12g}"))
+    return float(res.f_p / res.density), carrier
 
 
 def rheology(p, out, stream=None, **executor):
@@ -482,7 +487,7 @@ def rheology(p, out, stream=None, **executor):
     for k, entry in enumerate(p["rheology_carriers"]):
         m = entry["method"]
         carrier = {key: v for key, v in entry.items() if key != "method"}
-        g0 = _default_body_force(m, N, **carrier)
+        g0, carrier = _default_body_force(m, N, **carrier)
         forces = [float(f"{g0 * x:.12g}") for x in p["rheology_force_factors"]]
         folder = Path(out) / _carrier_folder(entry)
         try:

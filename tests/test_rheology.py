@@ -114,3 +114,18 @@ def test_reproduce_rheology_draws_n_and_m_against_c(tmp_path, monkeypatch, capsy
         assert abs(float(r["n"]) - 1) < 1e-9 and int(r["seeds"]) == 2
         assert float(r["mu_rel"]) == pytest.approx(theory.fit34(float(r["concentration"])), rel=1e-9)
     assert "rheology (13)" in capsys.readouterr().out
+
+
+def test_reproduce_rheology_keeps_one_power_law_carrier_over_the_body_forces(tmp_path, monkeypatch, capsys):
+    """A power-law carrier's default M is matched to each body force's wall stress; swept so, every body
+    force would be another fluid and (13) would return n = 1.  The rheology fixes M at the default body
+    force: the closed form of a carrier with n = 0.5 comes back with n = 0.5."""
+    from refsim import reproduce
+    tiny = dict(reproduce.PRESETS["quick"], rheology_particles=900, rheology_concentrations=[0.0],
+                rheology_seeds=1, rheology_carriers=[{"method": "analytic", "carrier": "power-law",
+                                                      "behavior_index": 0.5}])
+    monkeypatch.setitem(reproduce.PRESETS, "quick", tiny)
+    assert main(["reproduce", "rheology", "--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
+    import csv
+    (row,) = list(csv.DictReader(open(tmp_path / "rheology.csv")))
+    assert abs(float(row["n"]) - 0.5) < 1e-9 and row["carrier"] == "power-law"
