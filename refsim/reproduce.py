@@ -81,8 +81,11 @@ PRESETS = {
         "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
         "rheology_seeds": 5,
         "rheology_rtol": 0.03,
+        # a shear-thinning carrier's v_av grows as f_p^(1/n): at n = 0.5 the forces above g0 break the
+        # Mach limit 0.3 of weakly compressible SPH, so its decade lies below g0
         "rheology_carriers": [{"method": "pd"}, {"method": "sph"},
-                              {"method": "sph", "carrier": "power-law", "behavior_index": 0.5}],
+                              {"method": "sph", "carrier": "power-law", "behavior_index": 0.5,
+                               "force_factors": [0.1, 0.316227766017, 1.0]}],
     },
     "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
         "methods": ["pd", "sph"],
@@ -466,7 +469,7 @@ def rheology(p, out, stream=None, **executor):
     """Beyond the paper: the suspension's rheology above c = 0.3.  For each entry of
     ``rheology_carriers`` (a method, and for SPH optionally a power-law carrier) one sweep in
     ``DIR/rheology_<method>[...]`` over ``rheology_concentrations`` x the method's default body force
-    times ``rheology_force_factors`` (a decade) x seeds; (13) fitted seed by seed
+    times ``rheology_force_factors`` (a decade; an entry may bring its own ``force_factors``) x seeds; (13) fitted seed by seed
     (:func:`refsim.summary.fits`), n(c) and M(c) with their 95 % intervals over seeds, the Peclet and
     Reynolds numbers of the points, and the relative viscosity M_s gamma^(n_s - 1) / (M_f gamma^(n_f - 1))
     at one shear rate, the carrier's wall shear rate at the default body force (M alone is not
@@ -486,9 +489,9 @@ def rheology(p, out, stream=None, **executor):
           f"{'Pe':>16}{'Re':>14}   (mu_rel = mu_s / mu_f at the carrier's wall shear rate at g0)", file=stream)
     for k, entry in enumerate(p["rheology_carriers"]):
         m = entry["method"]
-        carrier = {key: v for key, v in entry.items() if key != "method"}
+        carrier = {key: v for key, v in entry.items() if key not in ("method", "force_factors")}
         g0, carrier = _default_body_force(m, N, **carrier)
-        forces = [float(f"{g0 * x:.12g}") for x in p["rheology_force_factors"]]
+        forces = [float(f"{g0 * x:.12g}") for x in entry.get("force_factors", p["rheology_force_factors"])]
         folder = Path(out) / _carrier_folder(entry)
         try:
             _sweep.sweep([m], p["rheology_concentrations"], p["rheology_seeds"], particles=[N], body_forces=forces,
