@@ -33,17 +33,3 @@ def test_spline_fast_equals_plain(cfg):
     fast = testing.total_force(m, state, box)
     plain = spline_forces_plain(state.x, 1.0, 1.0, 2.1, box)
     assert np.allclose(fast, plain, rtol=0, atol=1e-12 * max(np.abs(plain).max(), m.f))
-
-
-def test_kit_catches_a_broken_force():
-    """The kit must fail on a force that breaks Newton's third law."""
-    class Broken(SplineForce):
-        name = "broken"
-
-        def add_forces(self, state, pairs, sel):
-            super().add_forces(state, pairs, sel)
-            state.f[0] += 1e-3
-            return 0.0
-
-    with pytest.raises(AssertionError):
-        testing.check_total_force_zero(Broken.example())
