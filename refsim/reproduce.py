@@ -476,7 +476,7 @@ def rheology(p, out, stream=None, **executor):
     comparable once n differs from the carrier's: its units change).  Writes ``rheology.png`` and
     ``rheology.csv``."""
     from .analysis import interval_over_seeds
-    from .summary import fits
+    from .summary import fits, range_text
     stream = stream or sys.stdout
     failures = executor.pop("failures", None)
     N = p["rheology_particles"]
@@ -520,8 +520,7 @@ def rheology(p, out, stream=None, **executor):
             per_seed = [M * gamma_ref ** (n - 1.0) / mu_f for n, M in zip(f["n_per_seed"], f["M_per_seed"])]
             iv = interval_over_seeds(per_seed, log=True)
             pe, re_ = f.get("peclet_range"), f.get("reynolds_range")
-            pe_txt = "-" if not pe else "inf (athermal)" if pe[0] == math.inf else f"{pe[0]:.3g}-{pe[1]:.3g}"
-            re_txt = "-" if not re_ else f"{re_[0]:.3g}-{re_[1]:.3g}"
+            pe_txt, re_txt = range_text(pe, athermal=True), range_text(re_)
             print(f"{label:<22}{f['concentration']:>6.3g}{f['seeds']:>6}{f['n_seeds']:>8.3f}"
                   f"  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<2}{iv.mean:>9.3f}  [{iv.lo:.3f}, {iv.hi:.3f}]{'':<4}"
                   f"{pe_txt:>16}{re_txt:>14}", file=stream)

@@ -154,6 +154,16 @@ def fits(spec: dict, rows: list, items=None, confidence: float = 0.95) -> dict:
     return {"cubic": cubic, "power_law": power}
 
 
+def range_text(rng, athermal: bool = False) -> str:
+    """A ``(lo, hi)`` range of a power-law entry (``peclet_range``, ``reynolds_range``) as table text:
+    ``-`` when there is none, ``athermal (inf)`` for an infinite Peclet number."""
+    if not rng:
+        return "-"
+    if athermal and rng[0] == float("inf"):
+        return "athermal (inf)"
+    return f"{rng[0]:.3g}-{rng[1]:.3g}"
+
+
 def _seed_fits(runs, confidence) -> dict:
     """(13) fitted seed by seed over the body forces of ``runs``, and the interval over seeds."""
     by_seed: dict = {}

@@ -5,6 +5,7 @@ import sys
 
 from .. import registry
 from ..scene import SceneError
+from ..summary import range_text
 from ..sweep import fit_sweep
 
 
@@ -69,8 +70,7 @@ def _print_rheology(sweep_dir, res) -> int:
           f"{'Pe (wall)':<20}{'Re (bulk)':<16}")
     for f in entries:
         pe, re_ = f.get("peclet_range"), f.get("reynolds_range")
-        pe_txt = "athermal (inf)" if pe and pe[0] == float("inf") else (f"{pe[0]:.3g}-{pe[1]:.3g}" if pe else "-")
-        re_txt = f"{re_[0]:.3g}-{re_[1]:.3g}" if re_ else "-"
+        pe_txt, re_txt = range_text(pe, athermal=True), range_text(re_)
         print(f"  {registry.label(f['method']):<8}{f['n_particles']:>7}{f['concentration']:>6.3g}{f['seeds']:>6}"
               f"{f['n_seeds']:>9.4f}  [{f['n_lo']:.3f}, {f['n_hi']:.3f}]{'':<3}{f['M_seeds']:>10.4g}  "
               f"[{f['M_lo']:.4g}, {f['M_hi']:.4g}]{'':<4}{pe_txt:<20}{re_txt:<16}")
