@@ -243,6 +243,17 @@ def resolution_folder(out, method, n) -> Path:
     return Path(out) / f"{method}_N{n}"
 
 
+def resolution_folders(out, method, n) -> list:
+    """Every sweep folder of one (method, N) point that holds a ``sweep.json``: the study's own
+    :func:`resolution_folder` and the extra sweeps beside it, ``DIR/<method>_N<N>_<name>`` (e.g. runs
+    of other seeds, or runs started from a measured ``start_mu_rel``, which cannot share a sweep with
+    the default start); their runs are pooled by concentration, so a c = 0 reference in one serves
+    the disks of another."""
+    base = resolution_folder(out, method, n)
+    extra = sorted(q for q in Path(out).glob(f"{base.name}_*") if q.is_dir())
+    return [q for q in [base, *extra] if (q / _sweep.SWEEP_FILE).exists()]
+
+
 def fig7_resolution(p, out, existing=False, stream=None, **executor):
     """Figure 7 as a resolution study: mu_rel(c) against R/a, one sweep folder per (method, N)
     (:func:`resolution_folder`), the approach to R/a -> inf fitted by
@@ -267,9 +278,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                     if failures is None:
                         raise
                     failures.append(exc)
-            if not (folder / _sweep.SWEEP_FILE).exists():
-                continue
-            items = _sweep.results(folder)
+            items = [item for f in resolution_folders(out, m, n) for item in _sweep.results(f)]
             done = [(kw, r) for kw, r in items if r is not None]
             if not done:
                 continue
