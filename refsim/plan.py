@@ -69,6 +69,10 @@ class CostModel:
         False for a fluid without a fluctuating slow mode at c = 0 (its run needs no window of tau).
     source : str
         Where the numbers were measured.
+    time_step : callable, optional
+        ``time_step(n_particles, concentration) -> dt``: the method's default step where it is not
+        a power of N (several stability limits, each its own power: SPH's viscous limit ~ 1/N takes
+        over from the sound limit ~ N^-1/2); None: ``dt_exponent`` carries the measured step.
     """
 
     measured: dict
@@ -77,6 +81,7 @@ class CostModel:
     dt_exponent: float = -0.5
     slow_mode_at_c0: bool = True
     source: str = ""
+    time_step: object = None
 
 
 MEASURED_FROM = "docs/images/work_precision.csv (refsim bench --work-precision, 2-core machine, one core)"
@@ -232,7 +237,10 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
     ref = _nearest(data, n)
     d = data[ref]
     scale = n / ref
-    dt_default = d["dt"] * scale ** model.dt_exponent               # t* ~ N^-1/2, (26) with (21)-(22)
+    if model.time_step is not None:
+        dt_default = float(model.time_step(n, concentration))
+    else:
+        dt_default = d["dt"] * scale ** model.dt_exponent           # t* ~ N^-1/2, (26) with (21)-(22)
     if dt is None and dt_factor is not None:
         dt = dt_factor * theory.t_star_at(n)
     step = dt_default if dt is None else float(dt)

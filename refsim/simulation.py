@@ -174,19 +174,9 @@ class Simulation:
         self.potential_energy = pe
         self.needs_forces = False
 
-    def stability(self, dt: float | None = None) -> dict:
-        """Local leap-frog stability of the free particles at step ``dt`` (default the step's).
-
-        Each force model reports the damping rate ``gamma`` and stiffness ``omega^2`` it gives
-        each particle along x and y (:meth:`refsim.interfaces.ForceModel.local_rates`); summed,
-        the kick-drift-kick step of ``v' = -gamma v - omega^2 x`` is stable while
-        ``S = 2 gamma dt + omega^2 dt^2 < 4`` (and ``gamma dt < 2``).  Returns the largest S, the
-        particle and direction it belongs to, its two shares, and the number of sub-steps
-        ``k`` that brings ``S(dt / k)`` to :data:`STABILITY_TARGET`.  A global limit such as
-        a CFL number bounds these only for a regular neighbourhood: a fluid particle in a gap
-        between two disks is both more damped and stiffer (see the SPH force's ``local_rates``).
-        """
-        dt = self.dt if dt is None else float(dt)
+    def local_rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(gamma, omega2)``, shape (n, 2): the damping rate and stiffness every force model gives
+        each particle along x and y (:meth:`refsim.interfaces.ForceModel.local_rates`), summed."""
         st = self.state
         if self.needs_forces:
             self.compute_forces()
@@ -203,6 +193,22 @@ class Simulation:
             if w2 is not None:
                 omega2 += w2
         np.maximum(omega2, 0.0, out=omega2)
+        return gamma, omega2
+
+    def stability(self, dt: float | None = None) -> dict:
+        """Local leap-frog stability of the free particles at step ``dt`` (default the step's).
+
+        Each force model reports the damping rate ``gamma`` and stiffness ``omega^2`` it gives
+        each particle along x and y (:meth:`local_rates`); summed,
+        the kick-drift-kick step of ``v' = -gamma v - omega^2 x`` is stable while
+        ``S = 2 gamma dt + omega^2 dt^2 < 4`` (and ``gamma dt < 2``).  Returns the largest S, the
+        particle and direction it belongs to, its two shares, and the number of sub-steps
+        ``k`` that brings ``S(dt / k)`` to :data:`STABILITY_TARGET`.  A global limit such as
+        a CFL number bounds these only for a regular neighbourhood: a fluid particle in a gap
+        between two disks is both more damped and stiffer (see the SPH force's ``local_rates``).
+        """
+        dt = self.dt if dt is None else float(dt)
+        gamma, omega2 = self.local_rates()
         S = 2.0 * gamma * dt + omega2 * dt * dt
         flat = int(np.argmax(S))
         i, d = divmod(flat, 2)
@@ -214,6 +220,17 @@ class Simulation:
         k = max(1, int(math.ceil(need * (1.0 - 1e-12)))) if math.isfinite(need) else MAX_SUBSTEPS + 1
         return {"S": float(S[i, d]), "particle": i, "direction": "xy"[d], "gamma_dt": g_dt,
                 "omega_dt": float(np.sqrt(w2_dt2)), "substeps": k}
+
+    def stable_step(self, target: float = STABILITY_TARGET) -> float:
+        """The largest step at which every particle's ``S = 2 gamma dt + omega^2 dt^2`` of
+        :meth:`stability` is at most ``target``: the local limit of today's configuration (``inf``
+        where no force model reports rates).  Per particle, ``S(dt) = T`` at
+        ``dt = T / (gamma + sqrt(gamma^2 + T omega^2))``."""
+        if not math.isfinite(target):
+            return math.inf
+        gamma, omega2 = self.local_rates()
+        den = float(np.max(gamma + np.sqrt(gamma * gamma + target * omega2)))
+        return target / den if den > 0 else math.inf
 
     def _explain(self, hint: str) -> str:
         """The hint of a divergence, made precise where the last good state shows a local

@@ -80,6 +80,19 @@ def test_planned_dt_is_the_dt_the_method_builds(method, n):
     assert p.dt == pytest.approx(dt, rel=1e-5)   # the CSV keeps 6 digits
 
 
+def test_planned_sph_step_follows_the_viscous_limit_beyond_the_measured_n():
+    """Beyond N ~ 1.4e4 SPH's viscous limit (~ 1/N) binds, not the sound limit (26) that the table's
+    N^-1/2 carries, and with disks the start's local limit is below it: at N = 4e4, c = 0.3 the
+    method builds dt = 0.0307 (measured), the table scaled would say 0.0563."""
+    from refsim.registry import get_method
+    p = P.plan_run("sph", 0.3, 0.03, n_particles=40000, max_cpu_seconds=1e12)
+    dt, lim = get_method("sph").time_step(refsim.make_scene(method="sph", concentration=0.3, n_particles=40000,
+                                                           until_steady=True))
+    assert dt == lim["viscous"] < lim["sound"]
+    assert p.dt == pytest.approx(0.0307, rel=0.01)
+    assert P.plan_run("sph", 0.0, 0.03, n_particles=40000, max_cpu_seconds=1e12).dt == pytest.approx(dt)
+
+
 def test_pd_tau_follows_25():
     """PD's relaxation time grows as sqrt(N) (viscosity (25)), SPH's is fixed."""
     a = P.predict("pd", 0.0, 0.05, 2500)

@@ -8,12 +8,14 @@ shows where the viscous limit sets dt (N >~ 1.4e4 at the paper's viscosity).  At
 regime is reached with five times the viscosity (the ratio of the viscous to the sound limit then is
 that of N = 4e4), which makes the regression test cheap.
 """
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import refsim
+import refsim_sph.method as sph_method
 import refsim_sph.params as P
 from refsim.registry import get_method
 from refsim.simulation import DivergenceError
@@ -34,6 +36,8 @@ def viscous_small_n(monkeypatch, tmp_path):
     def build(seed, cfl=None, check=True):
         if cfl is not None:
             monkeypatch.setattr(P, "CFL_VISCOUS", cfl)
+        if not check:                  # neither the local step limit nor the sub-steps
+            monkeypatch.setattr(sph_method, "LOCAL_TARGET", math.inf)
         sc = refsim.make_scene(method="sph", n_particles=1600, concentration=0.3, seed=seed)
         sim = get_method("sph").build(sc, np.random.default_rng(seed))
         if not check:
@@ -55,8 +59,9 @@ def test_crowded_proppant_diverges_without_the_local_bound(viscous_small_n):
 
 @pytest.mark.parametrize("cfl", [None, pytest.param(0.125, marks=pytest.mark.slow)])
 def test_crowded_proppant_stable_with_the_local_bound(viscous_small_n, cfl):
-    """Today's defaults (viscous number 0.1 and the local check), and the local check alone at
-    0.125 (it sub-steps), run the same scene 1500 steps with the watch quiet."""
+    """Today's defaults (viscous number 0.1, the start's local step limit and the local check), and
+    the local limit and check alone at 0.125 (the limit then sets the step), run the same scene
+    1500 steps with the watch quiet."""
     sim = viscous_small_n(3, cfl=cfl)
     seen = set()
     for _ in range(300):
@@ -64,8 +69,54 @@ def test_crowded_proppant_stable_with_the_local_bound(viscous_small_n, cfl):
         seen.add(sim.substeps)
     assert np.isfinite(sim.state.v).all()
     assert sim.stability(sim.dt / sim.substeps)["S"] <= 3.2 + 1e-9
-    if cfl == 0.125:
-        assert max(seen) >= 2          # the bound was crossed and sub-stepping took over
+    lim = sim.info.parameters["dt_limits"]
+    if cfl == 0.125:                   # the start's local limit sets the step, below the viscous one
+        assert sim.dt == lim["local"] < lim["viscous"]
+
+
+def test_stable_step_is_where_the_worst_particle_meets_the_bound(viscous_small_n):
+    """``stable_step(T)`` solves ``2 gamma dt + omega^2 dt^2 = T`` for the worst particle."""
+    sim = viscous_small_n(3, cfl=0.125)
+    for target in (2.0, 3.0, 3.2):
+        dt = sim.stable_step(target)
+        assert sim.stability(dt)["S"] == pytest.approx(target, rel=1e-9)
+        assert sim.stability(1.01 * dt)["S"] > target
+    assert sim.stable_step(math.inf) == math.inf
+
+
+def test_default_step_with_proppant_obeys_the_local_limit_of_the_start(viscous_small_n):
+    """Where the viscous limit sets dt, fluid touching two members starts above the sub-step
+    threshold (S = 3.6 here at 0.125): the default step is the start's local limit instead, every
+    particle at most at LOCAL_TARGET, and the run needs no sub-steps (it took 2 for every step)."""
+    sim = viscous_small_n(3, cfl=0.125)
+    assert sim.stability()["S"] == pytest.approx(sph_method.LOCAL_TARGET, rel=1e-9)
+    sim.run(200)
+    assert sim.substeps == 1
+    old = viscous_small_n(3, cfl=0.125, check=False)
+    assert old.stability()["S"] > 3.2 and old.stability()["substeps"] == 2
+
+
+@pytest.mark.slow
+def test_local_step_limit_does_not_bias_the_flow(viscous_small_n):
+    """The same start run with the local limit (no sub-steps, step 0.163) and with two sub-steps of
+    the viscous limit (0.104 each): the fluid's mean velocity agrees to 1e-3 over 200 time units
+    (measured 1.6e-4 at every time up to 400: the step is not what limits the accuracy)."""
+    series = {}
+    for check in (True, False):
+        sim = viscous_small_n(3, cfl=0.125, check=check)
+        if not check:
+            sim.stability_every = 5                # sub-steps, as before the local limit
+        fl = sim.state.kind == FLUID
+        t, v = [], []
+        while sim.time < 200.0:
+            sim.run(5)
+            t.append(sim.time)
+            v.append(sim.state.v[fl, 0].mean())
+        series[check] = (np.array(t), np.array(v), sim.substeps)
+    (tb, vb, kb), (ta, va, ka) = series[True], series[False]
+    assert kb == 1 and ka == 2
+    ref = np.interp(tb, ta, va)
+    assert np.max(np.abs(vb - ref)) < 1e-3 * np.max(np.abs(ref))
 
 
 def _numerical(sim, i, what, d, eps, model=None):

@@ -9,6 +9,25 @@ measured N: the viscosity is a parameter, so tau is fixed; with disks the noise 
 """
 from refsim.plan import MEASURED_FROM, CostModel
 
+#: the start's local step limit over the viscous one with disks (method.LOCAL_TARGET), measured at
+#: N = 4e4, c = 0.3: 0.0307 against 0.0333
+LOCAL_OVER_VISCOUS = 0.92
+
+
+def time_step(n_particles: int, concentration: float) -> float:
+    """The default step at N: the smallest of the stability limits (params.dt_limits); with disks,
+    where the viscous limit binds, the start's local limit below it (LOCAL_OVER_VISCOUS)."""
+    from refsim.registry import make_scene
+
+    from .method import SPHMethod
+    scene = make_scene(method="sph", n_particles=int(n_particles), concentration=float(concentration),
+                       until_steady=True)
+    dt, lim = SPHMethod().time_step(scene)
+    if concentration > 0 and dt == lim["viscous"]:
+        dt *= LOCAL_OVER_VISCOUS
+    return dt
+
+
 COST_MODEL = CostModel(
     measured={0.0: {900: {'B': 2e-05,
                           'bias': -0.00102707,
@@ -48,4 +67,5 @@ COST_MODEL = CostModel(
                             's': 0.00677,
                             'steady_start': 3292.41,
                             'tau': 664.833}}},
-    a_exponent=(0.0, 0.0), tau_exponent=0.0, dt_exponent=-0.5, slow_mode_at_c0=False, source=MEASURED_FROM)
+    a_exponent=(0.0, 0.0), tau_exponent=0.0, dt_exponent=-0.5, slow_mode_at_c0=False, source=MEASURED_FROM,
+    time_step=time_step)

@@ -57,6 +57,14 @@ from .params import SKIN, rho0_for_pressure
 #: steps between checks of the local stability bound with proppant (Simulation.stability): a gap
 #: closes over hundreds of steps, a check costs about a fifth of a step
 STABILITY_EVERY = 5
+#: the default step with proppant keeps every particle's local leap-frog number
+#: ``S = 2 gamma dt + omega^2 dt^2`` (Simulation.stability) at most this on the start
+#: configuration (the ``local`` entry of the limits).  Where the viscous limit sets dt (N >~ 1.4e4)
+#: fluid touching two members sits above the sub-step threshold 3.2 from the start: at N = 4e4,
+#: c = 0.3 the worst S was 3.29 at the start and 3.32-3.42 (median 3.34) over the next 1000 steps,
+#: so the whole system took 2 sub-steps throughout, twice the work for 10 % too large a step.  At
+#: 3.0 the start leaves 7 % for the configuration to stiffen before sub-steps are needed again.
+LOCAL_TARGET = 3.0
 #: thermal-like random velocities v0 / v_s of (32); 0 switches them off (see ``SPHMethod``)
 V0_OVER_VS = 0.0
 
@@ -266,6 +274,12 @@ class SPHMethod(Method):
         if V0_OVER_VS:
             fl = np.nonzero(st.kind == FLUID)[0]
             st.v[fl] += rng.uniform(-1, 1, (len(fl), 2)) * V0_OVER_VS * par.v_s
+        if (has_p or par.power_law) and scene.dt is None and scene.dt_factor is None:
+            # the default step also obeys the local bound of the start configuration (LOCAL_TARGET)
+            lim = dict(lim, local=sim.stable_step(LOCAL_TARGET))
+            if lim["local"] < dt:
+                dt = lim["local"]
+                sim.integrator.dt = dt
         tau = P.viscous_time(par, w)
         t_min, t_max = self.run_times(scene, tau, has_p)
         par_out = par.as_dict()
