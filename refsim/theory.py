@@ -162,7 +162,10 @@ def relative_viscosity(c, model: str = "fit34"):
 
 def start_relative_viscosity(scene, c) -> float:
     """The mu_s / mu_f of the ``suspension`` start profile: ``scene.start_mu_rel`` when given (e.g. the
-    value measured at a coarser R/a), else the scene's ``viscosity_model`` at c."""
+    value measured at a coarser R/a), else the scene's ``viscosity_model`` at c; 1 at c = 0, where the
+    suspension is the carrier (so a sweep's added c = 0 reference starts from the exact profile)."""
+    if c == 0:
+        return 1.0
     if getattr(scene, "start_mu_rel", None) is not None:
         return float(scene.start_mu_rel)
     return float(relative_viscosity(c, scene.viscosity_model))

@@ -23,6 +23,12 @@ def test_start_mu_rel_sets_the_start_profile_and_the_transient_bound():
     tau_s = tau / (1 + 2 * 0.3)
     assert t_given == pytest.approx(tau_s * math.log(m.START_MISMATCH / (base.rtol / 4)), rel=1e-12)
     assert t_given < t_fit
+    # the c = 0 reference a sweep adds to such a run is the carrier: its exact profile, no wait
+    ref = given.replace(concentration=0.0)
+    assert m.v_max(ref, par, w) == pytest.approx(pure, rel=1e-14)
+    assert m.run_times(ref, tau, False)[0] == pytest.approx(0.25 * tau)
+    from refsim.theory import start_relative_viscosity
+    assert start_relative_viscosity(ref, 0.0) == 1.0 and start_relative_viscosity(given, 0.3) == 2.5
 
 
 def test_start_mu_rel_is_validated(tmp_path, capsys):

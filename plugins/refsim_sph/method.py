@@ -197,7 +197,7 @@ class SPHMethod(Method):
         if scene.init == "rest":
             a0 = 1.0
         elif scene.init == "suspension":
-            a0 = cls.START_MISMATCH if scene.start_mu_rel is not None else min(1.0, c)
+            a0 = cls.START_MISMATCH if scene.start_mu_rel is not None and c > 0 else min(1.0, c)
         else:
             a0 = float(theory.fit34(c)) - 1.0
         if scene.carrier == "power-law" and scene.init != "rest":
