@@ -236,6 +236,7 @@ class Pairs:
     def __getstate__(self):
         d = self.__dict__.copy()
         d.pop("_sums", None)            # incidence matrices (refsim.forces.pair_sums): rebuilt on use
+        d.pop("_caches", None)          # force models' per-list arrays (e.g. the SPH force's): the same
         return d
 
     def select(self, key, kind: np.ndarray, kinds) -> np.ndarray:
@@ -329,6 +330,7 @@ class NeighbourList:
             bad = np.nonzero(~np.isfinite(state.x).all(axis=1))[0]
             raise FloatingPointError(f"non-finite positions of particles {bad[:10].tolist()}")
         reach = self.cutoff + self.skin
+        self.pairs = None           # the old list (and its incidence matrices) go before the new is made
         p = FINDERS[self.finder](state.x, box, reach)
         i, j = _group_pairs(p[:, 0], p[:, 1], state)
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle

@@ -440,20 +440,16 @@ def test_an_adaptive_run_resumes_bit_identically(tmp_path, monkeypatch):
     assert_same(res, whole)
 
 
-def test_a_cache_declared_transient_is_not_saved_and_resume_stays_identical(tmp_path, monkeypatch, cache):
-    """``checkpoint_transient`` (here the SPH force's pair-index cache) shrinks the file; the cache
-    is rebuilt on first use and the result does not change."""
-    from refsim_sph.force import SPHForce
-    assert SPHForce.checkpoint_transient == ("_cache", "_kernel")       # declared by the force itself
+def test_the_pair_lists_caches_are_not_saved_and_resume_stays_identical(tmp_path, cache):
+    """The per-list arrays force models keep on the pair list (the SPH force's index sets and
+    kernel values, the incidence products) are not in a checkpoint (a pair list is saved as its
+    i, j and wrap set); they are rebuilt on first use and the result does not change."""
     whole = refsim.run(**SPH)
-    with monkeypatch.context() as mp:
-        mp.setattr(SPHForce, "checkpoint_transient", ())
-        full = saved_checkpoint(tmp_path / "full", SPH, steps=200) / runner.CHECKPOINT
     out = saved_checkpoint(tmp_path / "lean", SPH, steps=200)
-    assert (out / runner.CHECKPOINT).stat().st_size < 0.7 * full.stat().st_size
     back = runner.load_checkpoint(out)
-    assert back.sim.forces[0]._cache is None
+    assert not {"_caches", "_sums"} & set(back.sim.nlist.pairs.__dict__)
     assert_same(runner.resume_run(back, out=out), whole)
+    assert "_caches" in back.sim.nlist.pairs.__dict__ or back.sim.nlist.n_builds > 0
 
 
 def test_a_third_party_plugin_resumes_bit_identically(tmp_path):

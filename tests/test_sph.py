@@ -475,3 +475,33 @@ def test_forces_do_not_depend_on_the_pair_order(opts):
     pe = f.add_forces(s, shuffled, sel)
     assert np.abs(s.f - ref).max() <= 1e-12 * np.abs(ref).max()
     assert pe == pytest.approx(pe_ref, rel=1e-12) and pe_ref > 0
+
+
+def test_a_rebuild_frees_the_old_pair_list_and_its_caches_first(monkeypatch, tmp_path):
+    """Memory at large N (1.6e5 with proppant: peak 566 -> 376 MB): the SPH force's per-list
+    arrays live on the pair list, so when the neighbour list drops the old list before finding the
+    new pairs, nothing else keeps the old arrays (and their incidence products) alive."""
+    import gc
+    import weakref
+
+    from refsim import pairs as pairs_mod
+    from refsim.registry import get_method
+    monkeypatch.setenv("REFSIM_CACHE", str(tmp_path / "cache"))
+    sc = refsim.make_scene(method="sph", n_particles=900, concentration=0.15, seed=1)
+    sim = get_method("sph").build(sc, np.random.default_rng(1))
+    sim.run(10)
+    old = weakref.ref(sim.nlist.pairs)
+    assert "_caches" in sim.nlist.pairs.__dict__ and "_sums" in sim.nlist.pairs.__dict__
+    seen = []
+    finder = pairs_mod.FINDERS[sim.nlist.finder]
+
+    def watching(*a, **k):
+        seen.append(old() is None)
+        return finder(*a, **k)
+    monkeypatch.setitem(pairs_mod.FINDERS, sim.nlist.finder, watching)
+    gc.disable()                    # freed by reference counting, not by a later collection
+    try:
+        sim.nlist.build(sim.state, sim.box)
+    finally:
+        gc.enable()
+    assert seen == [True]

@@ -123,8 +123,6 @@ class SPHForce(ForceModel):
     """
 
     name = "sph"
-    #: pure caches a checkpoint need not hold (rebuilt from the pair list at the next evaluation)
-    checkpoint_transient = ("_cache", "_kernel")
 
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
@@ -161,8 +159,6 @@ class SPHForce(ForceModel):
         self.wall_self_density = None
         self.rho = None       #: densities of the last evaluation (fluid and wall entries meaningful)
         self.p = None         #: pressures of the last evaluation
-        self._cache = None
-        self._kernel = None   #: (pairs, count, psi, psi'/r, G) of the last evaluation, for local_rates
 
     @classmethod
     def example(cls):
@@ -173,7 +169,7 @@ class SPHForce(ForceModel):
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        d.update(_cache=None, _kernel=None, rho=None, p=None, lam=None, mu=None)   # recomputed at the next evaluation
+        d.update(rho=None, p=None, lam=None, mu=None)   # recomputed at the next evaluation
         return d
 
     # ------------------------------------------------------------------ helpers
@@ -217,8 +213,11 @@ class SPHForce(ForceModel):
         ``sums`` and ``force_sums`` are the incidence products (:class:`refsim.forces.PairSums`)
         of the density pairs and of the force pairs.
         """
-        c = self._cache
-        if c is not None and c["pairs"] is pairs and c["n"] == state.n:
+        # kept on the pair list itself (like its incidence products, refsim.forces.pair_sums): when
+        # the neighbour list drops its old Pairs before building the next, these go with it
+        store = pairs.__dict__.setdefault("_caches", {})
+        c = store.get(id(self))
+        if c is not None and c["n"] == state.n:
             return c
         i, j = pairs.i[sel], pairs.j[sel]
         kind = state.kind
@@ -240,7 +239,7 @@ class SPHForce(ForceModel):
         local = np.full(state.n, -1, np.intp)
         local[solid] = np.arange(len(solid))
         fi, fj = i[force], j[force]
-        c = dict(pairs=pairs, n=state.n, i=i, j=j, force=force, fi=fi, fj=fj, ff=ff,
+        c = dict(n=state.n, i=i, j=j, force=force, fi=fi, fj=fj, ff=ff,
                  fsol=as_slice(fsol), fsol_fluid=fsol_fluid, fsol_solid=fsol_solid,
                  fsol_local=local[fsol_solid],
                  fsol_sign=np.where(ki[fsol] == FLUID, 1.0, -1.0),
@@ -256,7 +255,7 @@ class SPHForce(ForceModel):
         li[c["fsol_in_force"]] = c["fsol_in_force_fluid"]
         lj[c["fsol_in_force"]] = c["fsol_in_force_fluid"]
         c.update(li=li, lj=lj)
-        self._cache = c
+        store[id(self)] = c
         return c
 
     # ------------------------------------------------------------------ passes
@@ -427,7 +426,7 @@ class SPHForce(ForceModel):
                 t = np.multiply(dx_all[s], dy_all[s], out=r)
                 t *= t
                 np.multiply(t, g, out=g_shear[s])
-        self._kernel = (pairs, m_pairs, w, dwr, G)      # for local_rates at these positions
+        c["kernel"] = (m_pairs, w, dwr, G)      # for local_rates at these positions (goes with the list)
         rho = c["sums"].both(w)
         rho *= self.m
         rho += self.m * lucy_norm(self.h)
@@ -533,9 +532,9 @@ class SPHForce(ForceModel):
         c = self._pair_cache(state, pairs, sel)
         n = state.n
         r2 = pairs.r2[sel]
-        k = self._kernel
-        if k is not None and k[0] is pairs and k[1] == len(r2):
-            w, G = k[2], -k[4]                  # the kernel of the last evaluation (same positions)
+        k = c.get("kernel")
+        if k is not None and k[0] == len(r2):
+            w, G = k[1], -k[3]                  # the kernel of the last evaluation (same positions)
         else:
             w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
             G = -dwr / (r2 + self.eps_a2)
