@@ -493,6 +493,9 @@ def run_simulation(method, scene, *, progress=None, out=None, checkpoint_every=N
     With ``out`` a checkpoint is written there every ``checkpoint_every`` steps or
     ``checkpoint_seconds`` seconds (default 60 s) and removed once the result is saved.
     """
+    building = getattr(progress, "building", None)   # a progress printer may announce the build
+    if building is not None:
+        building(scene)
     run = start_run(method, scene)
     return finish(run, progress=progress, out=out, checkpoint_every=checkpoint_every,
                   checkpoint_seconds=checkpoint_seconds)

@@ -449,3 +449,19 @@ def test_tutorial_02_cli_equivalent_is_the_small_sweep_of_its_script():
     conc, seeds, n, run = eval(m.group(1))     # noqa: S307 - the script's own literal
     assert [float(c) for c in a.concentrations.split(",")] == conc
     assert int(a.seeds) == seeds and int(a.particles) == n and a.rtol == run["rtol"]
+
+
+def test_run_announces_the_build_after_validation_and_before_progress(tmp_path, capsys):
+    """The build (an equilibration: minutes at large N) is announced once the scene is valid, so a
+    long silence is explained; bad input still gets its one line and nothing else."""
+    assert cli.main(["run", "--method", "sph", "--particles", "400", "--concentration", "0.9",
+                 "--out", str(tmp_path / "bad")]) == 2
+    assert "building" not in capsys.readouterr().err
+    assert cli.main(["run", "--method", "sph", "--particles", "400", "--steps", "20", "--no-plot",
+                 "--out", str(tmp_path / "ok")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("building the scene (sph, N = 400, c = 0, seed 0)")
+    assert len(err) >= 2 and "step" in err[-1]
+    assert cli.main(["run", "--method", "sph", "--particles", "400", "--steps", "20", "--no-plot", "--quiet",
+                 "--overwrite", "--out", str(tmp_path / "ok")]) == 0
+    assert capsys.readouterr().err == ""

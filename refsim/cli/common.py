@@ -45,6 +45,17 @@ def _progress_printer(stream=None, every: float = 10.0, tty=None):
                 print(("\r" if tty else "") + msg, file=stream, flush=True)
         except (BrokenPipeError, ValueError):  # a closed pipe or stream: stop reporting, keep running
             broken[0] = True
+
+    def building(scene):
+        """Called by the runner once the scene is validated, before the build (the set-up and any
+        equilibration print nothing themselves and take minutes at large N)."""
+        try:
+            print(f"building the scene ({scene.method}, N = {scene.n_particles}, c = {scene.concentration:g}, "
+                  f"seed {scene.seed}): set-up and equilibration, minutes at large N; progress lines follow",
+                  file=stream, flush=True)
+        except (BrokenPipeError, ValueError):
+            broken[0] = True
+    show.building = building
     return show
 
 
