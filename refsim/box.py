@@ -54,8 +54,14 @@ class Box:
         return d
 
     def wrap(self, x: np.ndarray) -> np.ndarray:
-        """Fold positions into the periodic cell, in place."""
+        """Fold positions into the periodic cell ``[0, lx)`` (and ``[y_lo, y_lo + ly)``), in place.
+
+        ``x % lx`` rounds to ``lx`` itself for a tiny negative x (``-1e-17 % 1 == 1.0``): those are
+        put at 0, the same point of the cell."""
         x[:, 0] %= self.lx
+        x[x[:, 0] >= self.lx, 0] = 0.0
         if self.periodic_y:
-            x[:, 1] = self.y_lo + (x[:, 1] - self.y_lo) % self.ly
+            t = (x[:, 1] - self.y_lo) % self.ly
+            t[t >= self.ly] = 0.0
+            x[:, 1] = self.y_lo + t
         return x

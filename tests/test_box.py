@@ -55,12 +55,12 @@ def test_wrap_is_idempotent_and_keeps_points_inside_the_cell(box, x):
     assert np.array_equal(twice[inside, 0], once[inside, 0])            # x inside [0, lx): bit for bit
 
 
-@pytest.mark.xfail(strict=True, reason="x % lx is lx for a tiny negative x: wrap gives x == lx, "
-                   "outside the documented [0, lx) (pairs._tree_coords works around it)")
 def test_wrap_of_a_tiny_negative_x_lies_in_the_half_open_cell():
+    """x % lx is lx itself for a tiny negative x; wrap puts it at 0 (the same point)."""
     box = Box(1.0, 0.0, 1.0)
-    x = box.wrap(np.array([[-1e-17, 0.5]]))
-    assert 0.0 <= x[0, 0] < box.lx
+    x = box.wrap(np.array([[-1e-17, 0.5], [-0.25, 0.5], [1.0, 0.5]]))
+    assert 0.0 <= x[:, 0].min() and x[:, 0].max() < box.lx
+    assert x[:, 0].tolist() == [0.0, 0.75, 0.0]
 
 
 def _brute_minimum_image(d, box, images=3):

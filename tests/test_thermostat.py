@@ -84,12 +84,7 @@ def test_plain_loop_scales_thermal_velocities_by_the_berendsen_factor(seed, tau_
     assert np.array_equal(v[outside], state.v[outside])
 
 
-ROUND_OFF = pytest.mark.xfail(strict=True, reason="the stream velocity (m v) / m of a one-particle layer is an ulp "
-                              "off v: K_a ~ 1e-31 passes the K_a <= 0 guard, the factor is ~1e15 and round-off is "
-                              "blown up to a thermal energy of kT (both implementations)")
-
-
-@pytest.mark.parametrize("impl", [pytest.param("plain", marks=ROUND_OFF), pytest.param("fast", marks=ROUND_OFF)])
+@pytest.mark.parametrize("impl", ["plain", "fast"])
 def test_a_stripe_without_thermal_motion_is_left_alone(impl):
     """One particle per layer: its velocity is the layer's stream velocity, K_a = 0, nothing to scale."""
     rng = np.random.default_rng(0)

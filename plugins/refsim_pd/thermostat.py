@@ -138,10 +138,23 @@ class StripeBerendsen(Thermostat):
 
     def apply(self, sim) -> None:
         sel, k, u, dv, Ka = self._measure(sim)
-        if Ka <= 0.0:
+        if no_thermal_motion(Ka, sim.state.m[sel], sim.state.v[sel]):
             return
         lam = np.sqrt(max(1.0 + self.c * (self._target(sel, k) / Ka - 1.0), 0.0))
         sim.state.v[sel] = u[k] + lam * dv
+
+
+#: a K_a below this fraction of the stripe's kinetic energy is round-off of the stream velocity, not
+#: thermal motion (a one-particle layer's (m v) / m is an ulp off v: K_a ~ 1e-31 of it, and the
+#: factor sqrt(K0 / K_a) ~ 1e15 would blow that up to kT)
+ROUND_OFF = 1e-20
+
+
+def no_thermal_motion(K_a: float, m, v) -> bool:
+    """True when K_a of (16) is zero up to round-off (:data:`ROUND_OFF`): nothing to scale."""
+    v = np.asarray(v, dtype=float)
+    kinetic = 0.5 * float(np.sum(np.asarray(m, dtype=float) * np.einsum("ij,ij->i", v, v))) if len(v) else 0.0
+    return K_a <= ROUND_OFF * kinetic or K_a <= 0.0
 
 
 def stripe_berendsen_plain(x, v, m, is_fluid, kT, width, layer, y_lo, n_layers, c=1.0):
@@ -160,7 +173,7 @@ def stripe_berendsen_plain(x, v, m, is_fluid, kT, width, layer, y_lo, n_layers, 
     for k, members in layers.items():
         for i in members:
             K_a += 0.5 * m[i] * float(np.dot(v[i] - stream[k], v[i] - stream[k]))
-    if K_a <= 0:
+    if no_thermal_motion(K_a, [m[i] for i in inside], [v[i] for i in inside]):
         return v
     lam = np.sqrt(max(1.0 + c * (len(inside) * kT / K_a - 1.0), 0.0))
     for k, members in layers.items():
