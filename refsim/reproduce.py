@@ -254,6 +254,20 @@ def resolution_folders(out, method, n) -> list:
     return [q for q in [base, *extra] if (q / _sweep.SWEEP_FILE).exists()]
 
 
+def _starts(scenes) -> str:
+    """The start profiles of a point's finished runs, e.g. ``poiseuille`` or
+    ``poiseuille 2, suspension mu_rel 2.43 1`` (runs of a measured ``start_mu_rel`` pooled in)."""
+    count: dict = {}
+    for kw in scenes:
+        init = kw.get("init") or "poiseuille"
+        if kw.get("start_mu_rel") is not None:
+            init += f" mu_rel {kw['start_mu_rel']:g}"
+        count[init] = count.get(init, 0) + 1
+    if len(count) == 1:
+        return next(iter(count))
+    return ", ".join(f"{k} {v}" for k, v in sorted(count.items()))
+
+
 def fig7_resolution(p, out, existing=False, stream=None, **executor):
     """Figure 7 as a resolution study: mu_rel(c) against R/a, one sweep folder per (method, N)
     (:func:`resolution_folder`), the approach to R/a -> inf fitted by
@@ -285,6 +299,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             ra = float(done[0][1].scene["radius_ratio"]) * round(math.sqrt(n))
             for row in summary_rows(items):
                 if row["runs"]:
+                    row["start"] = _starts([kw for kw, r in done if kw["concentration"] == row["concentration"]])
                     points.append((m, n, ra, row))
     table, panels = [], []
     print("figure 7 (resolution): mu_s(c)/mu_s(0) against R/a, mean +- std over seeds (se: of the mean)",
@@ -297,7 +312,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             print(f"{_name(m):<8}{n:>7}{ra:>6.2g}{r['concentration']:>6.3g}{r['runs']:>5}{r['mu_rel']:>9.4f}"
                   f"{r['mu_rel_std']:>8.4f}{se:>8.4f}", file=stream)
         table.append(("point", m, n, ra, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"],
-                      r["mu_rel_std"], se, "", "", "", "", ""))
+                      r["mu_rel_std"], se, "", "", "", "", "", r["start"]))
     for c in [c for c in p["concentrations"] if c > 0]:
         series = []
         for k, m in enumerate(p["methods"]):
@@ -317,7 +332,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                       f"({ra[ok].min():g}-{ra[ok].max():g}); slope b = {fit.b:.3g} +- {fit.b_err:.2g}; "
                       f"fit (34) {float(fit34(c)):.4f}, Einstein {float(einstein(c, dim=2)):.4f}", file=stream)
                 table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
-                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof))
+                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof, ""))
             series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
                            registry.color(m, k), fit))
         panels.append((c, series))
@@ -328,7 +343,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                          + (" - SOME RUNS FAILED" if failures else ""))
     _write_csv(Path(out) / "fig7_resolution.csv",
                ["kind", "method", "n_particles", "r_over_a", "concentration", "c_placed", "runs", "mu_rel",
-                "mu_rel_std", "mu_rel_se", "ci_low", "ci_high", "slope_b", "slope_b_err", "chi2_dof"], table)
+                "mu_rel_std", "mu_rel_se", "ci_low", "ci_high", "slope_b", "slope_b_err", "chi2_dof", "start"], table)
     return table
 
 

@@ -111,12 +111,15 @@ def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_
         # an extra sweep beside a point (other seeds, at c = 0.3 only: no reference of its own) is
         # pooled with it: the reference comes from the point's own folder
         assert main(["sweep", "--method", "coarse", "--concentrations", "0.3", "--seeds", "2", "--seed-start", "3",
-                     "--particles", "10000", "--workers", "1", "--out", str(tmp_path / "coarse_N10000_more")]) == 0
+                     "--particles", "10000", "--init", "suspension", "--start-mu-rel", "2.0", "--workers", "1",
+                     "--out", str(tmp_path / "coarse_N10000_more")]) == 0
         assert main(["reproduce", "fig7", "--resolution", "--existing", "--out", str(tmp_path)]) == 0
         pooled = {(r["kind"], float(r["r_over_a"]) if r["r_over_a"] != "inf" else r["r_over_a"],
                    float(r["concentration"])): r for r in csv.DictReader(open(tmp_path / "fig7_resolution.csv"))}
         assert int(pooled[("point", 5.0, 0.3)]["runs"]) == 5
         assert int(pooled[("point", 5.0, 0.15)]["runs"]) == 3
+        assert pooled[("point", 5.0, 0.3)]["start"] == "poiseuille 3, suspension mu_rel 2 2"
+        assert pooled[("point", 5.0, 0.15)]["start"] == "poiseuille"
         assert pooled[("point", 4.0, 0.3)] == next(r for r in rows if r["kind"] == "point"
                                                    and float(r["r_over_a"]) == 4.0
                                                    and float(r["concentration"]) == 0.3)
