@@ -133,7 +133,8 @@ def _group_pairs(i, j, state):
     One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; a
     table turns the key into the category rank (``_DROP`` for fixed-fixed pairs), and only pairs of
     two body members are compared body by body.  A stable sort of the 8-bit ranks (a radix sort in
-    NumPy) puts the dropped pairs last."""
+    NumPy) puts the dropped pairs last.  Returns ``i, j`` and the start of each category in them
+    (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs of other kinds, then the end)."""
     kind = state.kind.astype(np.uint16)
     if len(kind) and int(kind.max()) >= 8:
         raise ValueError("particle kinds must be < 8")
@@ -152,8 +153,10 @@ def _group_pairs(i, j, state):
         body = state.body
         rank[cand[body.take(i.take(cand)) == body.take(j.take(cand))]] = _DROP
     order = np.argsort(rank, kind="stable")
-    order = order[: len(order) - int(np.count_nonzero(rank == _DROP))]
-    return i.take(order), j.take(order)
+    counts = np.bincount(rank, minlength=_DROP + 1)
+    order = order[: len(order) - int(counts[_DROP])]
+    starts = np.concatenate([[0], np.cumsum(counts[: len(CATEGORY_ORDER) + 1])])
+    return i.take(order), j.take(order), starts
 
 
 class Pairs:
@@ -175,9 +178,12 @@ class Pairs:
     wrap_x : slice or ndarray or None
         The pairs that may need the periodic image in x before the next rebuild (set by
         :class:`NeighbourList`, which bounds how far particles move); ``None`` = all pairs.
+    category_starts : ndarray or None
+        Where each kind category of :data:`CATEGORY_ORDER` starts in ``i, j`` (then the pairs of
+        other kinds, then the end), as :func:`_group_pairs` returns; ``None`` for pairs in any order.
     """
 
-    def __init__(self, i: np.ndarray, j: np.ndarray, wrap_x=None):
+    def __init__(self, i: np.ndarray, j: np.ndarray, wrap_x=None, category_starts=None):
         self.i = np.ascontiguousarray(i, dtype=np.intp)
         self.j = np.ascontiguousarray(j, dtype=np.intp)
         m = len(self.i)
@@ -189,6 +195,7 @@ class Pairs:
         self._r_valid = False
         self._select: dict = {}
         self.wrap_x = wrap_x
+        self.category_starts = category_starts
 
     def __len__(self):
         return len(self.i)
@@ -243,6 +250,12 @@ class Pairs:
         """Pairs whose (unordered) kind pair is in ``kinds``, cached per build: a ``slice`` when
         they are contiguous (the usual case, see :data:`CATEGORY_ORDER`), else an index array."""
         sel = self._select.get(key)
+        cs = getattr(self, "category_starts", None)      # None in a pair list pickled before it existed
+        if sel is None and cs is not None and cs[-1] == cs[-2]:      # grouped, no pairs of other kinds
+            wanted = {tuple(sorted(map(int, k))) for k in kinds}
+            parts = [np.arange(cs[r], cs[r + 1]) for r, cat in enumerate(CATEGORY_ORDER) if cat in wanted]
+            sel = as_slice(np.concatenate(parts) if parts else np.zeros(0, np.intp))
+            self._select[key] = sel
         if sel is None:
             ki, kj = kind[self.i], kind[self.j]
             m = np.zeros(len(self.i), bool)
@@ -320,10 +333,13 @@ class NeighbourList:
             return False
         if top > self.max_drift ** 2:
             return True
-        d -= 0.5 * (d.max(axis=0) + d.min(axis=0))
+        for c in (d[:, 0], d[:, 1]):     # per column: a reduction along axis 0 of (n, 2) is 10x slower
+            c -= 0.5 * (c.max() + c.min())
         e2 = np.einsum("ij,ij->i", d, d)
-        top = np.partition(e2, n - 2)[n - 2:]
-        return float(np.sqrt(top[0]) + np.sqrt(top[1])) > self.skin
+        k = int(np.argmax(e2))           # the two largest: the largest, then the largest of the rest
+        e1 = float(e2[k])
+        e2[k] = -1.0
+        return float(np.sqrt(e1) + np.sqrt(e2.max())) > self.skin
 
     def build(self, state, box: Box) -> Pairs:
         if not np.isfinite(state.x).all():
@@ -332,7 +348,7 @@ class NeighbourList:
         reach = self.cutoff + self.skin
         self.pairs = None           # the old list (and its incidence matrices) go before the new is made
         p = FINDERS[self.finder](state.x, box, reach)
-        i, j = _group_pairs(p[:, 0], p[:, 1], state)
+        i, j, starts = _group_pairs(p[:, 0], p[:, 1], state)
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
         # is not wrapped, and its pair separation (< reach + 2 max_drift < lx / 2) is the raw one.
@@ -343,7 +359,7 @@ class NeighbourList:
             wrap = as_slice(np.nonzero(near[i] | near[j])[0])
         else:
             wrap = None
-        self.pairs = Pairs(i, j, wrap_x=wrap)
+        self.pairs = Pairs(i, j, wrap_x=wrap, category_starts=starts)
         self._x0 = state.x.copy()
         self.n_builds += 1
         return self.pairs

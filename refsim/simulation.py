@@ -180,7 +180,9 @@ class Simulation:
         st = self.state
         if self.needs_forces:
             self.compute_forces()
-        pairs = self.nlist.update(st, self.box)
+        pairs = self.nlist.pairs              # compute_forces updated them at the current positions
+        if pairs is None:
+            pairs = self.nlist.update(st, self.box)
         gamma = np.zeros((st.n, 2))
         omega2 = np.zeros((st.n, 2))
         for k, fm in enumerate(self.forces):

@@ -221,11 +221,11 @@ class SPHForce(ForceModel):
             return c
         i, j = pairs.i[sel], pairs.j[sel]
         kind = state.kind
-        ki, kj = kind[i], kind[j]
+        ki, kj = kind.take(i), kind.take(j)        # take: several times faster than kind[i]
         solid_kind = np.zeros(256, bool)
         solid_kind[WALL] = True
         solid_kind[PROPPANT] = self.members == "boundary"
-        si, sj = solid_kind[ki], solid_kind[kj]
+        si, sj = solid_kind.take(ki), solid_kind.take(kj)
         partner_i, partner_j = (ki == FLUID) | si, (kj == FLUID) | sj
         force_idx = np.nonzero(partner_i & partner_j)[0]
         force = as_slice(force_idx)
@@ -234,7 +234,7 @@ class SPHForce(ForceModel):
         fsol = np.nonzero(((ki == FLUID) & sj) | (si & (kj == FLUID)))[0]
         fsol_fluid = np.where(ki[fsol] == FLUID, i[fsol], j[fsol])
         fsol_solid = np.where(ki[fsol] == FLUID, j[fsol], i[fsol])
-        fsf = np.nonzero(((fki == FLUID) & solid_kind[fkj]) | (solid_kind[fki] & (fkj == FLUID)))[0]
+        fsf = np.nonzero(((fki == FLUID) & solid_kind.take(fkj)) | (solid_kind.take(fki) & (fkj == FLUID)))[0]
         solid = np.nonzero(solid_kind[kind])[0]
         local = np.full(state.n, -1, np.intp)
         local[solid] = np.arange(len(solid))
@@ -447,6 +447,7 @@ class SPHForce(ForceModel):
         ff = c["ff"]
         core_in_loop = bool(self.f_core) and isinstance(ff, slice) and ff.start == 0
         n_core = ff.stop if core_in_loop else 0
+        core_r2 = self.a_core * self.a_core
         pe = 0.0
         fx, fy = np.empty(len(i)), np.empty(len(i))
         nb = min(len(i), _forces.CHUNK)   # block buffers for the gathers
@@ -466,6 +467,7 @@ class SPHForce(ForceModel):
             return out
         for s in chunks(len(i)):
             ii, jj = i[s], j[s]
+            k = len(ii)
             # viscous part: -16 nu (v_ij . r_ij) G / (rho_i + rho_j) [/ lambda_ij]
             vr = pair_diff(vx, ii, jj, fx[s])
             vr *= dx[s]
@@ -473,7 +475,7 @@ class SPHForce(ForceModel):
             t *= dy[s]
             vr += t
             if q is None:
-                den = pair_sum(rho, ii, jj, b1[: len(ii)])
+                den = pair_sum(rho, ii, jj, b1[:k])
             else:
                 # (19) with local viscosities: 16 mu_i mu_j / (rho_i rho_j (mu_i + mu_j)); a solid
                 # partner takes the fluid particle's mu (li = lj = the fluid end)
@@ -487,15 +489,17 @@ class SPHForce(ForceModel):
             vr /= den
             vr *= -16.0 if q is not None else -16.0 * self.nu
             # pressure part (p_i / rho_i^2 + p_j / rho_j^2) psi'/r
-            coef = pair_sum(pr, ii, jj, b1[: len(ii)])
+            coef = pair_sum(pr, ii, jj, b1[:k])
             coef *= dwf[s]
             coef += vr
             coef *= -self.m * self.m
             if s.start < n_core:
-                k = slice(0, min(s.stop, n_core) - s.start)
-                q3, e = self._core(r2f[s][k])
+                # core (20): only the pairs closer than a_core (a few per cent) have a nonzero term
+                r2k = r2f[s][: min(s.stop, n_core) - s.start]
+                near = np.flatnonzero(r2k < core_r2)
+                q3, e = self._core(r2k.take(near))
                 pe += e
-                coef[k] += q3
+                coef[near] += q3
             np.multiply(dx[s], coef, out=fx[s])
             np.multiply(dy[s], coef, out=fy[s])
         if self.f_core and not core_in_loop:
@@ -534,25 +538,32 @@ class SPHForce(ForceModel):
         r2 = pairs.r2[sel]
         k = c.get("kernel")
         if k is not None and k[0] == len(r2):
-            w, G = k[1], -k[3]                  # the kernel of the last evaluation (same positions)
+            w, Gn = k[1], k[3]                  # the kernel of the last evaluation (same positions)
         else:
             w, dwr = lucy_with_gradient(np.sqrt(r2), self.h)
-            G = -dwr / (r2 + self.eps_a2)
+            Gn = dwr / (r2 + self.eps_a2)
+        # Gn = psi'/(r (r^2 + eps a^2)) = -G (<= 0): the constants below carry the sign
         fs = c["force"]
-        fi, fj = c["fi"], c["fj"]
-        Gf = G[fs]
-        if self.power_law is not None and self.mu is not None and len(self.mu) == n:
-            q = 1.0 / self.mu
-            coef = 16.0 * self.m * Gf / (self.rho[fi] * self.rho[fj] * (q[c["li"]] + q[c["lj"]]))
-        else:
-            coef = (16.0 * self.nu * self.m) * Gf / (self.rho[fi] + self.rho[fj])
-        if self.lam is not None and self.shear_correction:
-            coef /= 0.5 * (self.lam[c["li"]] + self.lam[c["lj"]])
+        fi, fj, li, lj = c["fi"], c["fj"], c["li"], c["lj"]
+        Gf = Gn[fs]
         dx, dy = pairs.dx[sel][fs], pairs.dy[sel][fs]
-        g = np.empty((len(coef), 2))
-        np.multiply(coef * dx, dx, out=g[:, 0])
-        np.multiply(coef * dy, dy, out=g[:, 1])
-        gamma = c["force_sums"].both(g)
+        power_law = self.power_law is not None and self.mu is not None and len(self.mu) == n
+        q = 1.0 / self.mu if power_law else None
+        lam = self.lam if self.lam is not None and self.shear_correction else None
+        rho = self.rho
+        gx, gy = np.empty(len(fi)), np.empty(len(fi))
+        for s in chunks(len(fi)):         # blocks: the temporaries stay in cache (see CHUNK)
+            a, b = fi[s], fj[s]
+            if power_law:
+                coef = (-16.0 * self.m) * Gf[s] / (rho.take(a) * rho.take(b) * (q.take(li[s]) + q.take(lj[s])))
+            else:
+                coef = (-16.0 * self.nu * self.m) * Gf[s] / (rho.take(a) + rho.take(b))
+            if lam is not None:
+                coef /= 0.5 * (lam.take(li[s]) + lam.take(lj[s]))
+            np.multiply(coef * dx[s], dx[s], out=gx[s])
+            np.multiply(coef * dy[s], dy[s], out=gy[s])
+        gamma = np.column_stack([c["force_sums"].both(gx), c["force_sums"].both(gy)])
+        g = (gx, gy)
         if self.wall_velocity == "mirror" and len(c["solid_all"]):
             # the mirror share of the fluid end of each fluid-solid pair: g_ij w_ij / W_j
             W = np.zeros(n)
@@ -562,7 +573,7 @@ class SPHForce(ForceModel):
             share = w[fs][sf] / np.maximum(W[solid_end], 1e-300)
             fl_end = c["fsol_in_force_fluid"]
             for d in range(2):
-                gamma[:, d] += np.bincount(fl_end, g[sf, d] * share, n)
+                gamma[:, d] += np.bincount(fl_end, g[d][sf] * share, n)
         gamma *= (state.kind == FLUID)[:, None]
         return gamma, None
 
