@@ -123,39 +123,45 @@ def _category(ki, kj):
     return rank[code]
 
 
-_DROP = 255
+_DROP = len(CATEGORY_ORDER) + 1       # after the categories and the "other kinds" rank
+_BOTH_BODY = 8                         # flag bit of a key: both ends are body members
 
 
 def _group_pairs(i, j, state):
     """Drop the pairs that never matter (two fixed particles, two members of one body) and group
     the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
 
-    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; a
-    table turns the key into the category rank (``_DROP`` for fixed-fixed pairs), and only pairs of
-    two body members are compared body by body.  A stable sort of the 8-bit ranks (a radix sort in
-    NumPy) puts the dropped pairs last.  Returns ``i, j`` and the start of each category in them
-    (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs of other kinds, then the end)."""
-    kind = state.kind.astype(np.uint16)
+    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; one
+    table lookup turns the key into the category rank (``_DROP`` for fixed-fixed pairs) and a flag
+    for "both in a body", and only the flagged pairs are compared body by body.  The pairs are then
+    stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
+    start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
+    of other kinds, then the end)."""
+    i, j = np.ascontiguousarray(i, dtype=np.intp), np.ascontiguousarray(j, dtype=np.intp)
+    kind = state.kind.astype(np.intp)
     if len(kind) and int(kind.max()) >= 8:
         raise ValueError("particle kinds must be < 8")
     in_body = state.body >= 0
-    code = kind | (state.fixed.astype(np.uint16) << 3) | (in_body.astype(np.uint16) << 4)
+    code = kind | (state.fixed.astype(np.intp) << 3) | (in_body.astype(np.intp) << 4)
     keys = np.arange(1024)
     ci, cj = keys >> 5, keys & 31
     rank_of = _category(ci & 7, cj & 7)
     rank_of[((ci >> 3) & 1).astype(bool) & ((cj >> 3) & 1).astype(bool)] = _DROP
     both_body = ((ci >> 4) & 1).astype(bool) & ((cj >> 4) & 1).astype(bool)
-    key = code.take(i) << 5
+    lookup = (rank_of | np.where(both_body, _BOTH_BODY, 0)).astype(np.uint8)
+    key = code.take(i)                 # intp keys: take needs no index conversion
+    key <<= 5
     key |= code.take(j)
-    rank = rank_of.astype(np.uint8).take(key)
-    cand = np.nonzero(both_body.take(key))[0]
+    rank = lookup.take(key)
+    cand = np.flatnonzero(rank & _BOTH_BODY)
+    rank &= _BOTH_BODY - 1
     if len(cand):
         body = state.body
         rank[cand[body.take(i.take(cand)) == body.take(j.take(cand))]] = _DROP
-    order = np.argsort(rank, kind="stable")
-    counts = np.bincount(rank, minlength=_DROP + 1)
-    order = order[: len(order) - int(counts[_DROP])]
-    starts = np.concatenate([[0], np.cumsum(counts[: len(CATEGORY_ORDER) + 1])])
+    # the stable sort by rank, as the pairs of each rank in turn (a third of np.argsort's time)
+    parts = [np.flatnonzero(rank == r) for r in range(_DROP)]
+    order = np.concatenate(parts)
+    starts = np.concatenate([[0], np.cumsum([len(q) for q in parts])])
     return i.take(order), j.take(order), starts
 
 
