@@ -362,7 +362,7 @@ class NeighbourList:
         margin = reach + self.max_drift
         if 2.0 * (reach + 2.0 * self.max_drift) < box.lx:
             near = (xs < margin) | (xs > box.lx - margin)
-            wrap = as_slice(np.nonzero(near[i] | near[j])[0])
+            wrap = as_slice(np.flatnonzero(near.take(i) | near.take(j)))
         else:
             wrap = None
         self.pairs = Pairs(i, j, wrap_x=wrap, category_starts=starts)

@@ -144,3 +144,56 @@ def test_pair_separations_stay_exact_when_a_disk_crosses_the_periodic_edge(metho
         np.testing.assert_allclose(p.dr, box.displacement(st.x[p.i] - st.x[p.j]), atol=1e-12)
         assert st.x[:, 0].min() >= 0.0 and st.x[:, 0].max() < box.lx
     assert b.pos[k, 0] < x_start          # the disk did cross the edge
+
+
+
+@pytest.mark.parametrize("seed, n_kinds", [(0, 3), (1, 3), (2, 4)])
+def test_grouped_pairs_and_their_selection_equal_the_plain_definition(seed, n_kinds):
+    """A built list is the finder's pairs minus fixed-fixed and same-body pairs, stably sorted by
+    kind category (CATEGORY_ORDER, other kinds after them), and Pairs.select (from the category
+    offsets when there are no pairs of other kinds) gives the pairs whose kinds are asked for."""
+    from refsim.pairs import CATEGORY_ORDER
+    rng = np.random.default_rng(seed)
+    box = Box(12.0, 0.0, 8.0)
+    n = 400
+    x = rng.random((n, 2)) * [12.0, 8.0]
+    kind = rng.integers(0, n_kinds, n)             # kind 3: outside CATEGORY_ORDER
+    body = np.where(kind == 2, rng.integers(0, 5, n), -1)
+    stt = ParticleState(x=x, v=np.zeros_like(x), m=1.0, kind=kind, body=body, fixed=kind == 1)
+    found = pairs_kdtree(stt.x, box, 1.2)
+    i, j = found[:, 0], found[:, 1]
+    keep = ~((kind[i] == 1) & (kind[j] == 1)) & ~((body[i] >= 0) & (body[i] == body[j]))
+    cats = [tuple(sorted(c)) for c in zip(kind[i].tolist(), kind[j].tolist())]
+    rank = np.array([CATEGORY_ORDER.index(c) if c in CATEGORY_ORDER else len(CATEGORY_ORDER) for c in cats])
+    order = np.nonzero(keep)[0][np.argsort(rank[keep], kind="stable")]
+    got = NeighbourList(1.2, 0.0).build(stt, box)
+    np.testing.assert_array_equal(got.i, i[order])
+    np.testing.assert_array_equal(got.j, j[order])
+    ki, kj = kind[got.i], kind[got.j]
+    for key, kinds in enumerate((((0, 0),), ((0, 0), (0, 1), (0, 2)), ((2, 1), (2, 2)), ((1, 0), (2, 2)),
+                                 ((0, 3),), ((3, 3),))):
+        want = np.zeros(len(got), bool)
+        for a, b in kinds:
+            want |= ((ki == a) & (kj == b)) | ((ki == b) & (kj == a))
+        sel = got.select(key, kind, kinds)
+        np.testing.assert_array_equal(np.arange(len(got))[sel], np.nonzero(want)[0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rebuild_rule_is_the_two_largest_midrange_displacements(seed):
+    """needs_rebuild says yes exactly when the two largest displacements about the per-component
+    midrange add up to more than the skin (or one particle passed max_drift)."""
+    rng = np.random.default_rng(seed)
+    box = Box(30.0, 0.0, 10.0)
+    x = rng.random((300, 2)) * [30.0, 10.0]
+    stt = ParticleState(x=x, v=np.zeros_like(x), m=1.0, kind=0)
+    nl = NeighbourList(1.0, 0.4)
+    nl.build(stt, box)
+    for scale in (0.05, 0.1, 0.15, 0.2, 0.3):
+        d = rng.normal(scale=scale, size=x.shape) + [0.5, 0.0]     # a drift the rule ignores
+        moved = x + d
+        e = d - 0.5 * (d.max(axis=0) + d.min(axis=0))
+        top = np.sort(np.hypot(e[:, 0], e[:, 1]))[-2:]
+        big = np.hypot(d[:, 0], d[:, 1]).max()
+        want = big > nl.max_drift or (big > 0.5 * nl.skin and top.sum() > nl.skin)
+        assert nl.needs_rebuild(moved, box) == want

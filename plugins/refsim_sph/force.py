@@ -448,6 +448,8 @@ class SPHForce(ForceModel):
         core_in_loop = bool(self.f_core) and isinstance(ff, slice) and ff.start == 0
         n_core = ff.stop if core_in_loop else 0
         core_r2 = self.a_core * self.a_core
+        # shear-factor partners: (i, j) itself on the fluid-fluid prefix, c["li"], c["lj"] beyond
+        n_ff = ff.stop if isinstance(ff, slice) and ff.start == 0 else 0
         pe = 0.0
         fx, fy = np.empty(len(i)), np.empty(len(i))
         nb = min(len(i), _forces.CHUNK)   # block buffers for the gathers
@@ -482,7 +484,7 @@ class SPHForce(ForceModel):
                 den = rho[ii] * rho[jj]
                 den *= q[c["li"][s]] + q[c["lj"][s]]
             if lam is not None:
-                lp = pair_sum(lam, c["li"][s], c["lj"][s], t)
+                lp = pair_sum(lam, *((ii, jj) if s.stop <= n_ff else (c["li"][s], c["lj"][s])), t)
                 lp *= 0.5
                 den *= lp
             vr *= Gf[s]
