@@ -202,6 +202,9 @@ class Pairs:
         self._select: dict = {}
         self.wrap_x = wrap_x
         self.category_starts = category_starts
+        #: whether :meth:`update` has filled ``dx, dy, r2`` (a pair list restored from a checkpoint
+        #: holds only ``i, j``)
+        self.geometry_valid = False
 
     def __len__(self):
         return len(self.i)
@@ -245,6 +248,7 @@ class Pairs:
             dy = self.dy[w]
             self.r2[w] = d * d + dy * dy
         self._r_valid = False
+        self.geometry_valid = True
 
     def __getstate__(self):
         d = self.__dict__.copy()

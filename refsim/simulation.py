@@ -180,8 +180,8 @@ class Simulation:
         st = self.state
         if self.needs_forces:
             self.compute_forces()
-        pairs = self.nlist.pairs              # compute_forces updated them at the current positions
-        if pairs is None:
+        pairs = self.nlist.pairs              # compute_forces updated them at the current positions,
+        if pairs is None or not getattr(pairs, "geometry_valid", False):   # unless just restored
             pairs = self.nlist.update(st, self.box)
         gamma = np.zeros((st.n, 2))
         omega2 = np.zeros((st.n, 2))
