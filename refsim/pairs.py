@@ -137,7 +137,6 @@ def _group_pairs(i, j, state):
     stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
     start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
     of other kinds, then the end)."""
-    i, j = np.ascontiguousarray(i, dtype=np.intp), np.ascontiguousarray(j, dtype=np.intp)
     kind = state.kind.astype(np.intp)
     if len(kind) and int(kind.max()) >= 8:
         raise ValueError("particle kinds must be < 8")
@@ -153,6 +152,7 @@ def _group_pairs(i, j, state):
     key <<= 5
     key |= code.take(j)
     rank = lookup.take(key)
+    del key                            # peak memory: every pair-sized temporary goes as soon as it can
     cand = np.flatnonzero(rank & _BOTH_BODY)
     rank &= _BOTH_BODY - 1
     if len(cand):
@@ -160,8 +160,9 @@ def _group_pairs(i, j, state):
         rank[cand[body.take(i.take(cand)) == body.take(j.take(cand))]] = _DROP
     # the stable sort by rank, as the pairs of each rank in turn (a third of np.argsort's time)
     parts = [np.flatnonzero(rank == r) for r in range(_DROP)]
-    order = np.concatenate(parts)
     starts = np.concatenate([[0], np.cumsum([len(q) for q in parts])])
+    order = np.concatenate(parts)
+    del parts, rank
     return i.take(order), j.take(order), starts
 
 
@@ -359,6 +360,7 @@ class NeighbourList:
         self.pairs = None           # the old list (and its incidence matrices) go before the new is made
         p = FINDERS[self.finder](state.x, box, reach)
         i, j, starts = _group_pairs(p[:, 0], p[:, 1], state)
+        del p
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
         # is not wrapped, and its pair separation (< reach + 2 max_drift < lx / 2) is the raw one.
