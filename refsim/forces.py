@@ -14,12 +14,14 @@ from .state import FLUID, PROPPANT, WALL
 
 
 #: pairs per block of the pair arithmetic.  A force pass keeps about a dozen block-sized float64
-#: temporaries live; at 32768 pairs they take 256 kB each, 3 MB together, so the working set sits
-#: in a 1-4 MB L2 (2 MB on the machine of issue 18) and is at worst an L3 hit elsewhere.  The time
-#: of a step is flat from 8192 to 32768 there and slower at 131072 (``python -m refsim.against_reference
-#: --chunk 32768,8192,131072``, N = 4e4, c = 0.15, 5 rounds: SPH 0.83, 0.76, 0.74 and PD 0.85, 0.88, 0.79
-#: of the reference step), and rises for whole arrays (the temporaries then stream through memory),
-#: so the default sits at the top of the flat range.  At N <= 3e3 every pass is one block.
+#: temporaries live; at 32768 pairs they take 256 kB each, 3 MB together: an L2 of 2 MB (the machine
+#: of issue 18) holds most of them and the rest are L3 hits.  The choice does not hinge on the cache
+#: size: the step is within 5-10 % over a 4x range of blocks (same run, A B A B, one core, N = 4e4,
+#: c = 0.15, 5 rounds, per-round median of the ratio to the reference step: SPH 0.91 at 32768 and
+#: 0.83 at 8192, PD 1.00 and 0.97; an earlier run had 131072 at SPH 0.74, PD 0.79 against 0.83, 0.85
+#: at 32768), and it rises for whole arrays (the temporaries then stream through memory).  So 32768
+#: is safe on an L2 4x smaller, where 8192 would be the cache-sized block, at a cost of < 10 %.
+#: At N <= 3e3 every pass is one block.
 CHUNK = 32768
 
 
