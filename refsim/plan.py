@@ -73,6 +73,11 @@ class CostModel:
         ``time_step(n_particles, concentration) -> dt``: the method's default step where it is not
         a power of N (several stability limits, each its own power: SPH's viscous limit ~ 1/N takes
         over from the sound limit ~ N^-1/2); None: ``dt_exponent`` carries the measured step.
+    start_scale : callable, optional
+        ``start_scale(scene) -> float``: the method's wait before averaging for the scene's start
+        over its wait from the paper's start (the measured runs'); it scales the measured steady
+        start and ``min_time`` (e.g. a start from a measured ``start_mu_rel`` waits less).  None:
+        the method waits the same from every start.
     """
 
     measured: dict
@@ -82,6 +87,7 @@ class CostModel:
     slow_mode_at_c0: bool = True
     source: str = ""
     time_step: object = None
+    start_scale: object = None
 
 
 MEASURED_FROM = "docs/images/work_precision.csv (refsim bench --work-precision, 2-core machine, one core)"
@@ -228,7 +234,7 @@ def _lattice(n: int) -> int:
 
 
 def predict(method: str, concentration: float, rtol: float, n_particles: int, dt=None, dt_factor=None,
-            model: CostModel | None = None) -> dict:
+            model: CostModel | None = None, start_scale: float = 1.0) -> dict:
     """The cost model at one N: dt, tau, start, window, total time, steps and CPU seconds."""
     model = model_of(method) if model is None else model
     disks = concentration > 0
@@ -245,8 +251,8 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
         dt = dt_factor * theory.t_star_at(n)
     step = dt_default if dt is None else float(dt)
     tau = d["tau"] * scale ** model.tau_exponent
-    min_time = d["min_time"] * scale ** model.tau_exponent
-    start = d["steady_start"] / d["tau"] * tau                    # MSER start of the steady part
+    min_time = d["min_time"] * scale ** model.tau_exponent * start_scale
+    start = d["steady_start"] / d["tau"] * tau * start_scale      # MSER start of the steady part
     ea = model.a_exponent[disks]
     sd = _loglog({k: {"s": max(v["s"], 1e-9)} for k, v in data.items()}, "s", n, ea - model.tau_exponent / 2)
     B = _loglog({k: {"B": max(v["B"], 1e-9)} for k, v in data.items()}, "B", n, ea)
@@ -268,9 +274,11 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
 
 def plan_run(method: str, concentration: float, rtol: float, n_particles: int | None = None, *,
              dt: float | None = None, dt_factor: float | None = None,
-             max_cpu_seconds: float = MAX_CPU_SECONDS, model: CostModel | None = None) -> Plan:
+             max_cpu_seconds: float = MAX_CPU_SECONDS, model: CostModel | None = None,
+             start_scale: float = 1.0) -> Plan:
     """Choose N (unless given), time step and averaging window so that mu_eff (12) reaches the
-    relative standard error ``rtol`` at the least predicted CPU time.
+    relative standard error ``rtol`` at the least predicted CPU time.  ``start_scale``: the wait
+    before averaging over the measured runs' (:attr:`CostModel.start_scale`).
 
     Raises :class:`SceneError` (field ``rtol``) before any work when no candidate reaches
     ``rtol`` within ``max_cpu_seconds``, naming the smallest reachable rtol.
@@ -295,7 +303,7 @@ def plan_run(method: str, concentration: float, rtol: float, n_particles: int | 
     else:
         lo = min(data)
         cands = [n for n in CANDIDATES if lo <= n <= N_MAX and _valid(method, concentration, n)]
-    preds = [predict(method, concentration, rtol, n, dt, dt_factor, model) for n in cands]
+    preds = [predict(method, concentration, rtol, n, dt, dt_factor, model, start_scale) for n in cands]
     best = min(preds, key=lambda p: p["cpu"])
     if best["cpu"] > max_cpu_seconds:
         # smallest reachable rtol: the window that fits the CPU cap at each candidate N
@@ -342,9 +350,12 @@ def plan_scene(scene, n_given: bool, max_cpu_seconds: float = MAX_CPU_SECONDS) -
     """:func:`plan_run` for a validated :class:`~refsim.scene.Scene` (N kept if ``n_given``)."""
     if scene.steps is not None or scene.time is not None:
         raise SceneError("rtol", scene.rtol, "planning only for a run to steady state (no steps or time)")
+    from .registry import get_method
+    model = get_method(scene.method).cost_model
+    scale = float(model.start_scale(scene)) if model is not None and model.start_scale is not None else 1.0
     return plan_run(scene.method, scene.concentration, scene.rtol,
                     scene.n_particles if n_given else None, dt=scene.dt, dt_factor=scene.dt_factor,
-                    max_cpu_seconds=max_cpu_seconds)
+                    max_cpu_seconds=max_cpu_seconds, start_scale=scale)
 
 
 def describe(plan: Plan) -> str:

@@ -165,3 +165,22 @@ def test_planned_run_reaches_asked_stderr():
     assert res.mu_eff_stderr / res.mu_eff <= rtol
     assert res.time <= plan.max_time
     assert 0.3 * plan.total_time <= res.time <= plan.max_time
+
+
+def test_a_start_from_a_measured_mu_rel_is_planned_with_its_shorter_wait():
+    """SPH waits tau_s ln(A0 / (rtol / 4)) before averaging: from a measured start_mu_rel A0 = 0.15
+    instead of (34) - 1, so the planned steady start and min_time shrink by that ratio (0.58 at
+    c = 0.3); PD waits 3 tau from every start, and its plan does not change."""
+    import refsim_sph.method as M
+    from refsim import api
+    base = dict(method="sph", concentration=0.3, n_particles=40000, rtol=0.03)
+    paper, _ = api.plan(**base)
+    warm, _ = api.plan(**base, init="suspension", start_mu_rel=2.43)
+    sc = refsim.make_scene(**base, until_steady=True)
+    ratio = M.SPHMethod.run_times(sc.replace(init="suspension", start_mu_rel=2.43), 1.0, True)[0] / \
+        M.SPHMethod.run_times(sc, 1.0, True)[0]
+    assert ratio == pytest.approx(math.log(0.15 / 0.0075) / math.log((refsim.theory.fit34(0.3) - 1) / 0.0075), rel=1e-9)
+    assert warm.start_time == pytest.approx(ratio * paper.start_time, rel=1e-12)
+    assert warm.total_time < paper.total_time and warm.cpu_seconds < paper.cpu_seconds
+    pd = dict(method="pd", concentration=0.3, n_particles=10000, rtol=0.03)
+    assert api.plan(**pd)[0].total_time == api.plan(**pd, init="suspension", start_mu_rel=2.0)[0].total_time

@@ -28,6 +28,18 @@ def time_step(n_particles: int, concentration: float) -> float:
     return dt
 
 
+def start_scale(scene) -> float:
+    """The wait before averaging (``SPHMethod.run_times``: tau_s ln(A0 / (rtol / 4))) for the scene's
+    start over the wait from the paper's start (the measured runs'): 0.58 from a measured
+    ``start_mu_rel`` at c = 0.3 (A0 = 0.15 instead of (34) - 1 = 1.37), 0.94 from rest (A0 = 1);
+    1 at c = 0."""
+    from .method import SPHMethod
+    if not (scene.concentration > 0 or scene.proppant):
+        return 1.0
+    paper = scene.replace(init="poiseuille", start_mu_rel=None)
+    return SPHMethod.run_times(scene, 1.0, True)[0] / SPHMethod.run_times(paper, 1.0, True)[0]
+
+
 COST_MODEL = CostModel(
     measured={0.0: {900: {'B': 2e-05,
                           'bias': -0.00102707,
@@ -68,4 +80,4 @@ COST_MODEL = CostModel(
                             'steady_start': 3292.41,
                             'tau': 664.833}}},
     a_exponent=(0.0, 0.0), tau_exponent=0.0, dt_exponent=-0.5, slow_mode_at_c0=False, source=MEASURED_FROM,
-    time_step=time_step)
+    time_step=time_step, start_scale=start_scale)
