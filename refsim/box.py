@@ -12,6 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def fold(v: np.ndarray, period: float) -> np.ndarray:
+    """``v mod period`` in the half-open ``[0, period)``: ``%`` alone rounds a tiny negative value
+    to ``period`` itself (``-1e-17 % 1 == 1.0``), which is put at 0, the same point."""
+    t = np.mod(v, period)
+    t[t >= period] = 0.0
+    return t
+
+
 @dataclass(frozen=True)
 class Box:
     """Rectangular 2D box ``[0, lx) x [y_lo, y_hi]``.
@@ -58,10 +66,7 @@ class Box:
 
         ``x % lx`` rounds to ``lx`` itself for a tiny negative x (``-1e-17 % 1 == 1.0``): those are
         put at 0, the same point of the cell."""
-        x[:, 0] %= self.lx
-        x[x[:, 0] >= self.lx, 0] = 0.0
+        x[:, 0] = fold(x[:, 0], self.lx)
         if self.periodic_y:
-            t = (x[:, 1] - self.y_lo) % self.ly
-            t[t >= self.ly] = 0.0
-            x[:, 1] = self.y_lo + t
+            x[:, 1] = self.y_lo + fold(x[:, 1] - self.y_lo, self.ly)
         return x

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .box import Box
+from .box import Box, fold
 
 
 def pairs_brute(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
@@ -33,19 +33,16 @@ def pairs_brute(x: np.ndarray, box: Box, cutoff: float) -> np.ndarray:
 
 def _tree_coords(x: np.ndarray, box: Box, cutoff: float):
     y0 = box.y_lo
+    # cKDTree requires 0 <= coordinate < boxsize (box.fold: '%' alone can give the period itself)
     if box.periodic_y:
-        pts = np.column_stack([x[:, 0] % box.lx, (x[:, 1] - y0) % box.ly])
+        pts = np.column_stack([fold(x[:, 0], box.lx), fold(x[:, 1] - y0, box.ly)])
         size = [box.lx, box.ly]
     else:
         ymin = min(float(x[:, 1].min()), y0) if len(x) else y0
         ymax = max(float(x[:, 1].max()), box.y_hi) if len(x) else box.y_hi
-        pts = np.column_stack([x[:, 0] % box.lx, x[:, 1] - ymin])
+        pts = np.column_stack([fold(x[:, 0], box.lx), x[:, 1] - ymin])
         span = ymax - ymin
         size = [box.lx, max(2.0 * span, span + 2.0 * cutoff + 1.0)]  # never wraps in y
-    # cKDTree requires 0 <= coordinate < boxsize; '%' can return exactly lx for -0.0-ish input
-    pts[:, 0] = np.where(pts[:, 0] >= box.lx, 0.0, pts[:, 0])
-    if box.periodic_y:
-        pts[:, 1] = np.where(pts[:, 1] >= box.ly, 0.0, pts[:, 1])
     return pts, size
 
 
