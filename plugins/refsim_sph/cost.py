@@ -23,7 +23,7 @@ def time_step(n_particles: int, concentration: float) -> float:
     scene = make_scene(method="sph", n_particles=int(n_particles), concentration=float(concentration),
                        until_steady=True)
     dt, lim = SPHMethod().time_step(scene)
-    if concentration > 0 and dt == lim["viscous"]:
+    if concentration > 0 and min(lim, key=lim.get) == "viscous":
         dt *= LOCAL_OVER_VISCOUS
     return dt
 

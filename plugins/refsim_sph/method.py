@@ -274,7 +274,10 @@ class SPHMethod(Method):
         if V0_OVER_VS:
             fl = np.nonzero(st.kind == FLUID)[0]
             st.v[fl] += rng.uniform(-1, 1, (len(fl), 2)) * V0_OVER_VS * par.v_s
-        if (has_p or par.power_law) and scene.dt is None and scene.dt_factor is None:
+        # fluid between disks (or of a power-law carrier's local viscosity) is damped and held more
+        # stiffly than dt_limits assume: the local leap-frog bound (Simulation.stability) is watched
+        local_bound = has_p or par.power_law
+        if local_bound and scene.dt is None and scene.dt_factor is None:
             # the default step also obeys the local bound of the start configuration (LOCAL_TARGET)
             lim = dict(lim, local=sim.stable_step(LOCAL_TARGET))
             if lim["local"] < dt:
@@ -303,9 +306,7 @@ class SPHMethod(Method):
         )
         sim.y_bounds, sim.overlap_tolerance = sim.info.y_bounds, sim.info.overlap_tolerance
         sim.speed_limit = 5.0 * par.v_s
-        if has_p or par.power_law:
-            # fluid between disks is damped and held more stiffly than dt_limits assume: check
-            # the local leap-frog bound every few steps and sub-step where it is crossed
+        if local_bound:             # checked every few steps, sub-stepping where it is crossed
             sim.stability_every = STABILITY_EVERY
         return sim
 
