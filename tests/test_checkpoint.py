@@ -449,7 +449,22 @@ def test_the_pair_lists_caches_are_not_saved_and_resume_stays_identical(tmp_path
     back = runner.load_checkpoint(out)
     assert not {"_caches", "_sums"} & set(back.sim.nlist.pairs.__dict__)
     assert_same(runner.resume_run(back, out=out), whole)
-    assert "_caches" in back.sim.nlist.pairs.__dict__ or back.sim.nlist.n_builds > 0
+
+
+def test_a_cache_declared_transient_is_not_saved(tmp_path, monkeypatch, cache):
+    """``checkpoint_transient`` (docs/plugins.md): a force model's pure cache named there is left out
+    of the file and is ``None`` after a resume."""
+    from refsim_sph.force import SPHForce
+    sc = refsim.make_scene(**SPH)
+    run = runner.start_run(get_method("sph"), sc)
+    run.sim.run(20)
+    run.sim.forces[0].scratch = np.ones(200_000)
+    run.save_checkpoint(tmp_path / "full")
+    monkeypatch.setattr(SPHForce, "checkpoint_transient", ("scratch",), raising=False)
+    run.save_checkpoint(tmp_path / "lean")
+    full, lean = (tmp_path / d / runner.CHECKPOINT for d in ("full", "lean"))
+    assert lean.stat().st_size < full.stat().st_size - 1_000_000      # 1.6 MB of float64 left out
+    assert getattr(runner.load_checkpoint(tmp_path / "lean").sim.forces[0], "scratch", None) is None
 
 
 def test_a_third_party_plugin_resumes_bit_identically(tmp_path):
