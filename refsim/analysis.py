@@ -4,6 +4,7 @@
   blocking, plateau chosen by the rule of Lee et al. 2011).
 * :func:`integrated_autocorrelation_time` - Sokal's windowed estimator, FFT based.
 * :func:`detect_steady`, :func:`steady_mean` - end of the transient by MSER-5, then blocking.
+* :func:`relaxation_end` - end of a start-up transient measured by fitting its exponential decay.
 * :func:`fit_parabola` - parabolicity of a velocity profile (figure 5) and the no-slip planes.
 * :func:`fit_power_law` - behaviour and consistency indices n, M from eq. (13).
 * :func:`relative_viscosity`, :func:`mean_std_over_seeds` - figure 6 and 7 numbers.
@@ -21,7 +22,7 @@ from .theory import consistency_from_fit
 
 __all__ = [
     "Estimate", "block_average", "integrated_autocorrelation_time", "detect_steady",
-    "steady_mean", "ParabolaFit", "fit_parabola", "deviation_from_parabola_same_max",
+    "steady_mean", "RelaxationFit", "relaxation_end", "ParabolaFit", "fit_parabola", "deviation_from_parabola_same_max",
     "PowerLawFit", "fit_power_law", "relative_viscosity", "SeedStats", "mean_std_over_seeds",
 ]
 
@@ -179,6 +180,104 @@ def steady_mean(x, batch=5, max_fraction=0.5):
     """
     start = detect_steady(x, batch, max_fraction)
     return block_average(np.asarray(x, dtype=float)[start:]), start
+
+
+class RelaxationFit(NamedTuple):
+    """The start-up transient ``v(t) = v_inf + A exp(-(t - t0) / tau)`` of :func:`relaxation_end`.
+
+    ``end``: the time from which the transient left is at most ``eps |v_inf|``, the latest over
+    the decay times ``tau_ci`` that the series does not rule out (NaN unless ``confident``);
+    ``confident``: the series was long enough to see the decay (see :func:`relaxation_end`), else
+    ``why`` says what is missing."""
+    end: float
+    tau: float
+    tau_ci: tuple
+    amplitude: float
+    v_inf: float
+    n_eff: float
+    confident: bool
+    why: str = ""
+
+
+def relaxation_end(t, v, tau_range, eps, t0=0.0, spans=2.0, confidence=0.95, grid=240, max_points=2000):
+    """Measure where a start-up transient ends: fit ``v(t) = v_inf + A exp(-(t - t0) / tau)``.
+
+    The slowest hydrodynamic mode of a channel flow started off its steady profile decays as one
+    exponential; its decay time, ``w^2 / (pi^2 nu_s)``, depends on the suspension's viscosity
+    ``nu_s``, which is what the run measures, so a bound assumed before the run has to take the
+    slowest ``nu_s`` and the largest mismatch possible.  Here both are read off the series itself.
+
+    For each ``tau`` of a geometric grid over ``tau_range`` the best ``(v_inf, A)`` is linear least
+    squares (closed form).  The noise is correlated, so the interval of ``tau`` is the set whose
+    residual sum of squares lies within ``chi2_1(confidence) / n_eff`` (relative) of the least,
+    with ``n_eff = n / tau_int`` the effective number of independent residuals
+    (:func:`integrated_autocorrelation_time`), widened
+    by one grid point on each side (``grid`` points, ratio ~1.03 for the default range).  The end
+    is the latest ``t0 + tau ln(|A| / (eps |v_inf|))`` over that interval (``t0`` when
+    ``|A| <= eps |v_inf|``): a conservative reading of the fit.
+
+    The reading is ``confident`` only when the series covers ``spans`` times the largest ``tau`` of
+    the interval (the decay is seen, not extrapolated), the interval lies inside ``tau_range``
+    (the least-squares minimum is not at a grid end) and ``v_inf`` is nonzero.
+
+    Parameters
+    ----------
+    t, v : array_like, 1-D, same length (>= 16): sample times (increasing) and values.
+    tau_range : (tau_lo, tau_hi), 0 < tau_lo < tau_hi: the decay times to search.
+    eps : float > 0, the transient left that is allowed, relative to ``|v_inf|``.
+    t0 : float, the start of the transient (the run's start).
+    max_points : a longer series is fitted as the means of consecutive blocks of it.
+
+    Returns
+    -------
+    RelaxationFit
+    """
+    t = _series("t", t, min_len=16)
+    v = _series("v", v, min_len=16)
+    if t.shape != v.shape:
+        raise ValueError(f"t and v must have one shape, got {t.shape} and {v.shape}")
+    lo, hi = map(float, tau_range)
+    if not 0 < lo < hi:
+        raise ValueError(f"tau_range must be 0 < tau_lo < tau_hi, got {tau_range!r}")
+    if not eps > 0:
+        raise ValueError(f"eps must be > 0, got {eps!r}")
+    if t.size > max_points:                       # means of consecutive blocks: the fit's cost stays bounded
+        b = t.size // max_points
+        m = (t.size // b) * b
+        t, v = t[:m].reshape(-1, b).mean(axis=1), v[:m].reshape(-1, b).mean(axis=1)
+    taus = np.geomspace(lo, hi, int(grid))
+    e = np.exp(-np.outer(1.0 / taus, t - t0))          # (grid, n)
+    n = float(t.size)
+    se, see = e.sum(axis=1), (e * e).sum(axis=1)
+    sv, sev, svv = float(v.sum()), e @ v, float(v @ v)
+    det = n * see - se * se
+    ok = det > 1e-12 * n * see
+    det = np.where(ok, det, 1.0)
+    v_inf = (see * sv - se * sev) / det
+    amp = (n * sev - se * sv) / det
+    rss = np.where(ok, svv - v_inf * sv - amp * sev, np.inf)
+    k = int(np.argmin(rss))
+    resid = v - v_inf[k] - amp[k] * e[k]
+    tau_int = integrated_autocorrelation_time(resid)
+    n_eff = float(min(max(n / tau_int, 1.0), n)) if np.isfinite(tau_int) and tau_int > 0 else n
+    rss_min = max(float(rss[k]), 0.0)
+    inside = rss <= rss_min * (1.0 + stats.chi2.ppf(confidence, 1) / n_eff) + 1e-300
+    idx = np.flatnonzero(inside)
+    idx = np.arange(max(idx[0] - 1, 0), min(idx[-1] + 2, len(taus)))   # and the grid's next points: the
+    # interval of a nearly noiseless series is narrower than the grid's spacing
+    ci = (float(taus[idx[0]]), float(taus[idx[-1]]))
+    left = np.abs(amp[idx]) / np.maximum(eps * np.abs(v_inf[idx]), 1e-300)
+    ends = t0 + taus[idx] * np.log(np.maximum(left, 1.0))
+    why = ""
+    if not np.isfinite(rss[k]) or v_inf[k] == 0:
+        why = "no decay could be fitted"
+    elif idx[0] == 0 or idx[-1] == len(taus) - 1:
+        why = f"decay time not bounded within {lo:.4g}-{hi:.4g}"
+    elif float(t[-1] - t0) < spans * ci[1]:
+        why = f"series of {float(t[-1] - t0):.4g} shorter than {spans:g} decay times ({spans * ci[1]:.4g})"
+    confident = not why
+    return RelaxationFit(float(ends.max()) if confident else float("nan"), float(taus[k]), ci,
+                         float(amp[k]), float(v_inf[k]), n_eff, confident, why)
 
 
 # --------------------------------------------------------------------------- profiles

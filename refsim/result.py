@@ -61,6 +61,10 @@ class Result:
     parameters: dict = field(default_factory=dict)
     snapshots: list = field(default_factory=list)
     series: dict = field(default_factory=dict, repr=False)
+    #: how the run ended its start-up transient (until-steady runs): ``rule`` ("assumed" or
+    #: "measured"), ``end`` (the time the average could start from), ``min_time`` (the method's
+    #: bound) and, when measured, the fitted decay time ``tau`` with its interval and ``reading``
+    transient: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.stopping_rule and self.stopped_because == "closed form":

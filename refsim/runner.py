@@ -138,8 +138,9 @@ class Run:
 
     The stopping rule is one of: a fixed number of steps (``scene.steps`` or
     ``scene.time / dt``), or *until steady*: the run is checked every ``check_every``
-    steps and stops once it has run at least ``min_time`` (the method's bound on the start-up
-    transient), the centre-of-mass series after ``min_time`` (and, with proppant, the proppant
+    steps and stops once it has run past the end of its start-up transient (the method's bound
+    ``min_time``, or with ``scene.transient = "measured"`` the end read off the run's own decay,
+    :meth:`transient_time`), the centre-of-mass series after that (and, with proppant, the proppant
     spread) has a stationary part found by MSER (:func:`refsim.analysis.detect_steady`) that
     starts before MSER's search limit and spans at least one relaxation time, the two halves of that part agree (:meth:`halves_agree`), and
     the standard error of its mean (blocking, bounded below by :meth:`slow_mode_floor`) is
@@ -150,7 +151,7 @@ class Run:
     """
 
     #: not saved in a checkpoint (rebuilt by the next check after a resume)
-    checkpoint_transient = ("status",)
+    checkpoint_transient = ("status", "_fit")
 
     def __init__(self, method, scene, sim):
         self.method_name = method.name
@@ -178,7 +179,8 @@ class Run:
             self.max_steps, self.adaptive = _step_count("max_time", max_time, dt), True
         if scene.profile_every:
             _check_snapshots(scene, self.max_steps)
-        self.min_steps = int(math.ceil(info.min_time / dt)) if self.adaptive else 0
+        self._fit = None
+        self.min_steps = int(math.ceil(self.transient_floor / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
         self.wall_seconds = 0.0
         self.stopped_because = ""
@@ -201,13 +203,76 @@ class Run:
         return analysis.block_average(v[start:]), start
 
     def transient_index(self) -> int:
-        """First sample at or after the method's ``min_time`` (its bound on the start-up transient;
-        adaptive runs only).  MSER searches for the steady start from there, so no part of the
+        """First sample at or after the end of the start-up transient, :meth:`transient_time`
+        (adaptive runs only).  MSER searches for the steady start from there, so no part of the
         transient the method knows of enters the average, however flat it looks under the noise."""
         if not self.adaptive:
             return 0
         t, _ = self.com.arrays()
-        return int(np.searchsorted(t, self.sim.info.min_time - 1e-9 * self.sim.dt))
+        return int(np.searchsorted(t, self.transient_time() - 1e-9 * self.sim.dt))
+
+    @property
+    def measured(self) -> bool:
+        """The transient is measured (``scene.transient = "measured"``, an until-steady run, and the
+        method gave a time scale: ``relaxation_time`` or ``min_time``)."""
+        info = self.sim.info
+        return self.adaptive and getattr(self.scene, "transient", "assumed") == "measured" and \
+            bool(info.tau or info.min_time)
+
+    @property
+    def transient_floor(self) -> float:
+        """The earliest a measured transient may end: a quarter of the slow mode's time (the faster
+        modes of the start-up, 9x and more faster, are then gone), never beyond the method's bound."""
+        info = self.sim.info
+        if not self.measured:
+            return float(info.min_time)
+        return min(float(info.min_time), 0.25 * float(info.tau or info.min_time))
+
+    def measure_transient(self):
+        """The start-up decay fitted to the centre-of-mass series so far
+        (:func:`refsim.analysis.relaxation_end`), or None before there are 16 samples to fit.
+
+        The fit skips the first tenth of the slow mode's time (the faster modes of the start), searches
+        decay times from 1/50 to 5 times the method's ``relaxation_time`` (or ``min_time``) and asks
+        for :data:`refsim.scene.TRANSIENT_PER_RTOL` ``* rtol`` of ``v_av`` left; cached per series length."""
+        from .scene import TRANSIENT_PER_RTOL
+        t, v = self.com.arrays()
+        if self._fit is not None and self._fit[0] == len(v):
+            return self._fit[1]
+        scale = float(self.sim.info.tau or self.sim.info.min_time)
+        keep = t >= 0.1 * scale
+        fit = None
+        if int(keep.sum()) >= 16:
+            fit = analysis.relaxation_end(t[keep], v[keep], (0.02 * scale, 5.0 * scale),
+                                          TRANSIENT_PER_RTOL * self.scene.rtol, t0=float(t[0]))
+        self._fit = (len(v), fit)
+        return fit
+
+    def transient_time(self) -> float:
+        """Where the start-up transient ends: the method's ``min_time``, or for a measured transient
+        the end of the fitted decay (at least :attr:`transient_floor`; the method's bound while the
+        fit is not yet confident: too short a series, or no decay bounded in the searched range)."""
+        min_time = float(self.sim.info.min_time)
+        if not self.measured:
+            return min_time
+        fit = self.measure_transient()
+        if fit is None or not fit.confident:
+            return min_time
+        return max(float(fit.end), self.transient_floor)
+
+    def transient_record(self) -> dict:
+        """What :attr:`Result.transient` reports: the rule, the end used, the method's bound and the fit."""
+        if not self.adaptive:
+            return {}
+        rec = {"rule": "measured" if self.measured else "assumed", "end": self.transient_time(),
+               "min_time": float(self.sim.info.min_time)}
+        fit = self.measure_transient() if self.measured else None
+        if fit is not None:
+            rec.update(tau=fit.tau, tau_ci=list(fit.tau_ci), amplitude=fit.amplitude / fit.v_inf if fit.v_inf else
+                       float("nan"), reading="confident" if fit.confident else fit.why)
+        elif self.measured:
+            rec["reading"] = "too few samples"
+        return rec
 
     def slow_mode_floor(self, start: int) -> float:
         """A lower bound on the standard error of the mean COM velocity from the slowest
@@ -344,7 +409,7 @@ class Run:
                 need = max(need, 2.0 * tau * (st["std_rel"] / rtol) ** 2)
             need = max(need, tau)
             return min(max(need - T, 0.0), left_cap), "A/sqrt(T) from this run"
-        transient_left = max(float(sim.info.min_time) - sim.time, 0.0)
+        transient_left = max(self.transient_time() - sim.time, 0.0)
         if "planned_total" not in st:
             st["planned_total"] = self._planned_total()
             self.status = st
@@ -382,10 +447,15 @@ class Run:
             return (f"step {sim.step_count}/{self.max_steps} ({100 * frac:.1f} %), t = {sim.time:.4g}; "
                     f"{tail}; {eta}")
         cap = f"cap t = {self.max_steps * sim.dt:.4g}"
-        min_time = float(info.min_time)
+        end = self.transient_time()
         st = self.status or {}
-        if sim.time < min_time - 1e-9 * sim.dt:
-            head = (f"t = {sim.time:.4g}: start-up transient, averaging from t = {min_time:.4g} (min_time)")
+        if sim.time < end - 1e-9 * sim.dt:
+            how = "min_time"
+            if self.measured:
+                fit = self.measure_transient()
+                how = (f"measured: decay time {fit.tau:.4g}" if fit is not None and fit.confident else
+                       f"min_time until the decay is measured")
+            head = f"t = {sim.time:.4g}: start-up transient, averaging from t = {end:.4g} ({how})"
         elif "rel_err" in st:
             head = (f"t = {sim.time:.4g}: relative standard error {st['rel_err']:.3g}, asked rtol "
                     f"{self.scene.rtol:g} (window from t = {st['window_from']:.4g})")
@@ -447,7 +517,7 @@ class Run:
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
             v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.n_proppant),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
-            stopping_rule=self.stopping_rule,
+            stopping_rule=self.stopping_rule, transient=self.transient_record(),
             scene=scene.to_dict(), parameters=dict(info.parameters),
             snapshots=list(self.profile.snapshots),
             series={"time": t, "com_velocity": v,

@@ -25,6 +25,12 @@ class SceneError(ValueError):
 INITS = ("poiseuille", "rest", "suspension")
 #: the carrier fluid's rheology (8): Newtonian, or power law mu = M gamma_dot^(n - 1)
 CARRIERS = ("newtonian", "power-law")
+#: how an until-steady run bounds its start-up transient (:attr:`Scene.transient`)
+TRANSIENTS = ("assumed", "measured")
+#: the start-up transient an until-steady run may leave in its average, relative to ``v_av``, per unit
+#: of ``rtol`` (0.75 % at the default rtol 0.03): so small against the error bar that it cannot matter,
+#: and a loose rtol does not pay for a tight one's wait
+TRANSIENT_PER_RTOL = 0.25
 
 
 @dataclass(frozen=True)
@@ -84,6 +90,12 @@ class Scene:
     consistency : float, optional
         M of (8) for ``carrier = "power-law"``; the method's default makes the wall viscosity
         equal the Newtonian one at the default body force.
+    transient : {"assumed", "measured"}
+        How an until-steady run knows its start-up transient is over: ``"assumed"`` (default),
+        at the method's ``min_time``, a bound set before the run for the slowest decay and the
+        largest mismatch the scene allows; ``"measured"``, where the decay fitted to the run's own
+        centre-of-mass velocity (:func:`refsim.analysis.relaxation_end`) has left at most
+        ``rtol / 4`` of ``v_av`` (the method's bound while the series is too short to tell).
     """
 
     method: str = "pd"
@@ -109,6 +121,7 @@ class Scene:
     carrier: str = "newtonian"
     behavior_index: float = 1.0
     consistency: float | None = None
+    transient: str = "assumed"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -188,6 +201,8 @@ def validate(scene: Scene, methods=None) -> Scene:
         raise SceneError("until_steady", s.until_steady, "not together with steps or time")
     if s.dt is not None and s.dt_factor is not None:
         raise SceneError("dt_factor", s.dt_factor, "give dt or dt_factor, not both")
+    if s.transient not in TRANSIENTS:
+        raise SceneError("transient", s.transient, f"one of {', '.join(TRANSIENTS)}")
     if s.init not in INITS:
         raise SceneError("init", s.init, f"one of {', '.join(INITS)}")
     if s.viscosity_model not in ("fit34", "einstein"):

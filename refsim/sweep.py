@@ -37,7 +37,7 @@ from .summary import fits, summary_rows, write_csv
 SWEEP_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
 #: Scene fields a sweep passes through unchanged to every run.
 RUN_FIELDS = ("steps", "time", "until_steady", "rtol", "max_time", "init", "dt_factor", "viscosity_model",
-              "start_mu_rel", "carrier", "behavior_index", "consistency", "n_layers")
+              "start_mu_rel", "carrier", "behavior_index", "consistency", "n_layers", "transient")
 
 
 class SweepError(RuntimeError):
@@ -335,7 +335,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     **fields
         Run options shared by every run: ``steps``, ``time``, ``until_steady``, ``rtol``,
         ``max_time``, ``init``, ``dt_factor``, ``viscosity_model``, ``start_mu_rel``, ``carrier``,
-        ``behavior_index``, ``consistency``, ``n_layers``.
+        ``behavior_index``, ``consistency``, ``n_layers``, ``transient``.
 
     Raises
     ------

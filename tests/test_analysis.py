@@ -135,6 +135,57 @@ def test_detect_steady_takes_the_slowest_observable():
     assert an.detect_steady(b) > an.detect_steady(a)
 
 
+
+# --------------------------------------------------------------------------- measured transient
+def test_relaxation_end_of_a_clean_decay_is_the_closed_form():
+    # v = 1 + 0.15 exp(-t / 300): the transient is down to eps = 0.0075 at 300 ln(20) = 898.7;
+    # the reading is at most one grid point (ratio 1.026) plus the widening above it, never below
+    t = np.arange(0.0, 1500.0, 0.5)
+    fit = an.relaxation_end(t, 1.0 + 0.15 * np.exp(-t / 300.0), (20.0, 5000.0), 0.0075)
+    exact = 300.0 * np.log(0.15 / 0.0075)
+    assert fit.confident and fit.why == ""
+    assert exact <= fit.end <= 1.06 * exact
+    assert fit.tau_ci[0] <= 300.0 <= fit.tau_ci[1] and fit.tau_ci[1] / fit.tau_ci[0] < 1.1
+    # the best grid point is within 1.3 % of 300: v_inf and A to that accuracy of the decay
+    assert fit.v_inf == pytest.approx(1.0, abs=5e-4) and fit.amplitude == pytest.approx(0.15, rel=2e-2)
+
+
+@pytest.mark.property
+def test_relaxation_end_leaves_at_most_twice_eps_on_correlated_noise():
+    # 24 series 1 + 0.15 exp(-t/300) + AR(1) (correlation time 20, sigma 1 % of v, i.e. at eps 1.3x
+    # the allowed transient): every confident reading leaves at most 2 eps of the transient (the
+    # interval's latest end), and the series of five decay times is read in most cases
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 1500.0, 1.0)
+    left, read = [], 0
+    for _ in range(24):
+        v = 1.0 + 0.15 * np.exp(-t / 300.0) + ar1(rng, t.size, np.exp(-1 / 20), 0.01)
+        fit = an.relaxation_end(t, v, (20.0, 5000.0), 0.0075)
+        if fit.confident:
+            read += 1
+            left.append(0.15 * np.exp(-fit.end / 300.0))
+    assert read >= 18
+    assert max(left) <= 2 * 0.0075
+
+
+def test_relaxation_end_says_why_it_cannot_read():
+    t = np.arange(0.0, 400.0, 0.5)
+    short = an.relaxation_end(t, 1.0 + 0.15 * np.exp(-t / 300.0), (20.0, 5000.0), 0.0075)
+    assert not short.confident and "shorter than 2 decay times" in short.why and np.isnan(short.end)
+    rng = np.random.default_rng(1)
+    t = np.arange(0.0, 3000.0, 0.5)
+    flat = an.relaxation_end(t, 1.0 + 1e-3 * rng.normal(size=t.size), (20.0, 5000.0), 0.0075)
+    assert not flat.confident and "not bounded" in flat.why
+    with pytest.raises(ValueError, match="tau_range"):
+        an.relaxation_end(t, t, (5.0, 1.0), 0.01)
+    with pytest.raises(ValueError, match="eps"):
+        an.relaxation_end(t, t, (1.0, 5.0), 0.0)
+    with pytest.raises(ValueError, match="one shape"):
+        an.relaxation_end(t, t[:-1], (1.0, 5.0), 0.01)
+    with pytest.raises(ValueError, match="at least 16"):
+        an.relaxation_end(t[:10], t[:10], (1.0, 5.0), 0.01)
+
+
 @pytest.mark.property
 def test_steady_mean_covers_true_mean():
     # 200 transient + AR(1) series: the true stationary mean lies within 1.96 stderr of the

@@ -56,3 +56,33 @@ def test_start_from_a_measured_mu_rel_agrees_with_the_papers_start(tmp_cache):
         t, v = np.asarray(r.series["time"]), np.asarray(r.series["com_velocity"])
         means.append(float(v[t >= 2000.0].mean()))
     assert abs(means[0] / means[1] - 1) < 0.03
+
+
+def test_transient_rule_is_validated(tmp_path):
+    with pytest.raises(refsim.SceneError, match="assumed, measured"):
+        refsim.make_scene(method="sph", concentration=0.3, transient="fitted")
+    assert main(["run", "--method", "sph", "--concentration", "0.3", "--transient", "fitted",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+    # the default keeps the behaviour of every saved run (a committed study stays done)
+    assert refsim.make_scene(method="sph").transient == "assumed"
+
+
+@pytest.mark.slow
+def test_measured_transient_from_rest_is_the_slowest_viscous_mode(tmp_cache):
+    """SPH from rest at c = 0 (N = 900): the mean velocity follows the start-up series of
+    ``theory.startup_profile``, ``v_av(t) / v_inf = 1 - sum_odd k 96 / (pi k)^4 exp(-k^2 t / tau)``
+    with ``tau = w^2 / (pi^2 nu)``.  The measured transient reads the slowest mode: its decay time
+    tau within 3 % (the discrete SPH viscosity is within 1 % of nu) and its amplitude -96 / pi^4
+    within 2 %, and so the end of the transient ``tau ln(96 / pi^4 / (rtol / 4))`` within -2..+6 %
+    (the fit takes the latest end its interval of tau allows)."""
+    r = refsim.run(method="sph", concentration=0.0, n_particles=900, init="rest", transient="measured")
+    tr = r.transient
+    tau = r.parameters["viscous_time"]
+    assert tr["rule"] == "measured" and tr["reading"] == "confident"
+    assert tr["tau"] == pytest.approx(tau, rel=0.03)
+    assert tr["tau_ci"][0] <= tr["tau"] <= tr["tau_ci"][1]
+    assert tr["amplitude"] == pytest.approx(-96 / math.pi ** 4, rel=0.02)
+    exact = tau * math.log(96 / math.pi ** 4 / (0.25 * r.scene["rtol"]))
+    assert 0.98 * exact <= tr["end"] <= 1.06 * exact
+    assert r.steady_from_time >= tr["end"] - 1e-6 * tau

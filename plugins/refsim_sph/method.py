@@ -44,7 +44,7 @@ import numpy as np
 from refsim.channel import build_channel, check_disk_radius, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method, RunInfo
-from refsim.scene import SceneError
+from refsim.scene import TRANSIENT_PER_RTOL, SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, WALL
 
@@ -167,8 +167,8 @@ class SPHMethod(Method):
     #: n = 0.5, 0.6 % above at n = 1.4)
     POWER_LAW_MISMATCH = 0.03
     #: the start-up transient must have decayed below this fraction of the asked standard error
-    #: ``rtol`` before the average may begin (min_time): 0.75 % of v_av at the default rtol 0.03
-    TRANSIENT_PER_RTOL = 0.25
+    #: ``rtol`` before the average may begin (min_time): the run's own rule (refsim.scene)
+    TRANSIENT_PER_RTOL = TRANSIENT_PER_RTOL
 
     @classmethod
     def transient_allowance(cls, scene) -> float:

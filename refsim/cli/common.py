@@ -93,6 +93,10 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
     p.add_argument("--start-mu-rel", type=float, dest="start_mu_rel", metavar="MU_REL",
                    help="with --init suspension: start from the Poiseuille profile of this mu_s/mu_f "
                         "(e.g. measured at a coarser N) instead of fit (34)")
+    from ..scene import TRANSIENTS
+    p.add_argument("--transient", choices=list(TRANSIENTS),
+                   help="end of the start-up transient of an until-steady run: the method's bound set before "
+                        "the run (assumed, the default) or the decay fitted to the run's own series (measured)")
     p.add_argument("--dt-factor", type=float, dest="dt_factor", help="time step as a fraction of t*")
     from ..scene import CARRIERS
     p.add_argument("--carrier", choices=list(CARRIERS), help="carrier rheology (8) (default newtonian)")
