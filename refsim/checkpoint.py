@@ -17,7 +17,9 @@ to (so ``sim.bodies`` and the SPH force's ``bodies`` stay one object).  A neighb
 saved as its pair indices (their order matters for floating-point sums) and rebuilt with
 :class:`refsim.pairs.Pairs`; a scene is saved as its hash; functions, classes and modules (code,
 not state) only by name.  A class may list attributes that are pure caches, rebuilt on first use,
-in ``checkpoint_transient``: they are not saved and are ``None`` after a resume.
+in ``checkpoint_transient``: they are not saved and are ``None`` after a resume; and attributes it
+gained after checkpoints of it were first written, in ``checkpoint_added``: a checkpoint without one
+keeps the fresh build's value (an older run stays resumable).
 
 **Loading** never unpickles, never evaluates, never imports anything named in the file.  The file
 is checked before any array is read (a zip archive of uncompressed ``.npy`` members, exactly the
@@ -86,6 +88,13 @@ def _transient(cls) -> frozenset:
     names = set()
     for c in cls.__mro__:
         names.update(getattr(c, "checkpoint_transient", ()) or ())
+    return frozenset(names)
+
+
+def _added(cls) -> frozenset:
+    names = set()
+    for c in cls.__mro__:
+        names.update(getattr(c, "checkpoint_added", ()) or ())
     return frozenset(names)
 
 
@@ -505,7 +514,7 @@ class _Restorer:
         cls, d = type(fresh), vars(fresh)
         skip = _transient(cls)
         saved = [k for k, _ in state]
-        missing = [k for k in d if k not in skip and k not in saved]
+        missing = [k for k in d if k not in skip and k not in saved and k not in _added(cls)]
         if missing:
             raise _Mismatch(f"{path}: the checkpoint lacks attribute(s) {', '.join(missing)} of a fresh "
                             f"{cls.__name__}")

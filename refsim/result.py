@@ -65,6 +65,9 @@ class Result:
     #: "measured"), ``end`` (the time the average could start from), ``min_time`` (the method's
     #: bound) and, when measured, the fitted decay time ``tau`` with its interval and ``reading``
     transient: dict = field(default_factory=dict)
+    #: CPU time of the run loop (``time.process_time``: the process's own, whatever else shares the
+    #: machine; ``wall_seconds`` is an upper bound on it); NaN in a result of an older refsim
+    cpu_seconds: float = float("nan")
 
     def __post_init__(self):
         if not self.stopping_rule and self.stopped_because == "closed form":

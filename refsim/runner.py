@@ -152,6 +152,9 @@ class Run:
 
     #: not saved in a checkpoint (rebuilt by the next check after a resume)
     checkpoint_transient = ("status", "_fit")
+    #: added after checkpoints of a Run were first written: an older checkpoint restores without it
+    #: (the CPU time then counts from the resume)
+    checkpoint_added = ("cpu_seconds",)
 
     def __init__(self, method, scene, sim):
         self.method_name = method.name
@@ -183,6 +186,7 @@ class Run:
         self.min_steps = int(math.ceil(self.transient_floor / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
         self.wall_seconds = 0.0
+        self.cpu_seconds = 0.0
         self.stopped_because = ""
         self.done = False
         self.status = {}
@@ -327,9 +331,10 @@ class Run:
                 self.stopped_because = self.stopped_because or "reached the requested length"
                 self.done = True
                 break
-            t0 = _time.perf_counter()
+            t0, c0 = _time.perf_counter(), _time.process_time()
             sim.run(n)
             self.wall_seconds += _time.perf_counter() - t0
+            self.cpu_seconds += _time.process_time() - c0
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 self.check_steady()
             if sim.step_count >= self.max_steps and not self.done:
@@ -512,7 +517,7 @@ class Run:
             v_av=mean, v_av_stderr=err, mu_eff=float(mu), mu_eff_stderr=float(mu_err),
             parabola_deviation=float(fit.deviation),
             profile={"y": y.tolist(), "v": vp.tolist(), "v_stderr": vp_err.tolist()},
-            wall_seconds=float(self.wall_seconds),
+            wall_seconds=float(self.wall_seconds), cpu_seconds=float(self.cpu_seconds),
             particle_steps_per_second=float(n * sim.step_count / self.wall_seconds) if self.wall_seconds else 0.0,
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
             v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.n_proppant),

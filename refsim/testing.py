@@ -347,8 +347,8 @@ def check_method_reproducible(method, scene=None, steps: int = 20) -> None:
         a, b = run_method(m, sc), run_method(m, sc)
         da, db = a.to_dict(), b.to_dict()
         for d in (da, db):
-            d.pop("wall_seconds", None)
-            d.pop("particle_steps_per_second", None)
+            for k in ("wall_seconds", "cpu_seconds", "particle_steps_per_second"):
+                d.pop(k, None)
         if da != db:
             keys = [k for k in da if da[k] != db.get(k)]
             _fail("check_method_reproducible", name, f"two runs of the same scene differ in {keys}", fix)

@@ -39,7 +39,7 @@ from refsim.registry import get_method
 from refsim.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMING = {"wall_seconds", "particle_steps_per_second"}
+TIMING = {"wall_seconds", "cpu_seconds", "particle_steps_per_second"}
 EQ_RUN_DEPENDENT = {"eq_cpu_seconds", "eq_from_cache", "eq_cache_file"}
 
 PD = dict(method="pd", concentration=0.1, n_particles=1600, seed=3, steps=400)
@@ -466,6 +466,34 @@ def test_a_cache_declared_transient_is_not_saved(tmp_path, monkeypatch, cache):
     assert lean.stat().st_size < full.stat().st_size - 1_000_000      # 1.6 MB of float64 left out
     assert getattr(runner.load_checkpoint(tmp_path / "lean").sim.forces[0], "scratch", None) is None
 
+
+
+def test_a_checkpoint_from_before_an_added_attribute_resumes(tmp_path, monkeypatch):
+    """``checkpoint_added``: a Run saved before it recorded its CPU time (a checkpoint without
+    ``cpu_seconds``, as every study run of earlier sessions) still resumes, bit-identically, its CPU
+    time counted from the resume; a checkpoint lacking any other attribute is still refused."""
+    sc = refsim.validate(refsim.Scene(method="toy", concentration=0.0, n_particles=400, seed=3,
+                                      until_steady=True, rtol=0.5, max_time=20.0))
+    whole = run_method(Toy(), sc)
+    assert 0 < whole.cpu_seconds <= 1.1 * whole.wall_seconds + 0.05
+    out = tmp_path / "run"
+    interrupted(sc, out, at_chunk=2, checkpoint_every=1, monkeypatch=monkeypatch, method=Toy())
+    ck = out / runner.CHECKPOINT
+
+    def drop(name):
+        def edit(meta, arrays):
+            tree = meta["tree"]
+            assert tree["object"] == "refsim.runner.Run"
+            tree["state"] = [kv for kv in tree["state"] if kv[0] != name]
+        return edit
+    rewrite(ck, drop("cpu_seconds"))
+    res = runner.resume(out, method=Toy())
+    assert_same(res, whole)
+    assert 0 < res.cpu_seconds < whole.cpu_seconds
+    interrupted(sc, out, at_chunk=2, checkpoint_every=1, monkeypatch=monkeypatch, method=Toy())
+    rewrite(ck, drop("wall_seconds"))
+    with pytest.raises(refsim.SceneError, match="lacks attribute"):
+        runner.resume(out, method=Toy())
 
 def test_a_third_party_plugin_resumes_bit_identically(tmp_path):
     plugin_dir = ROOT / "tutorials" / "refsim-dpd"
