@@ -238,6 +238,15 @@ def fig6(p, out, stream=None, **executor):
     return table
 
 
+def _cost(results) -> tuple:
+    """``(wall_hours, cpu_hours)`` of a point's runs: the sum of their ``wall_seconds`` (on a shared
+    machine an upper bound on their CPU time) and of their ``cpu_seconds`` (the runs that recorded it;
+    empty when none did: results of refsim before 60caf49)."""
+    wall = sum(float(r.wall_seconds) for r in results) / 3600.0
+    cpu = [float(r.cpu_seconds) for r in results if math.isfinite(float(r.cpu_seconds))]
+    return wall, (sum(cpu) / 3600.0 if cpu and len(cpu) == len(results) else "")
+
+
 def resolution_folder(out, method, n) -> Path:
     """The sweep folder of one (method, N) point of the resolution study: ``DIR/<method>_N<N>``."""
     return Path(out) / f"{method}_N{n}"
@@ -274,7 +283,8 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
     :func:`refsim.analysis.fit_resolution`.  ``existing``: run nothing, draw the finished runs.
 
     Writes ``fig7_resolution.png`` and ``fig7_resolution.csv`` (rows ``point``: mean +- std over
-    seeds and the standard error of the mean per (method, N, c); rows ``fit``: mu_inf with its
+    seeds and the standard error of the mean per (method, N, c), the start profiles and the cost of
+    the runs, ``wall_hours`` and ``cpu_hours`` (:func:`_cost`); rows ``fit``: mu_inf with its
     confidence interval) and prints the table."""
     from .analysis import fit_resolution
     from .theory import einstein, fit34
@@ -300,6 +310,8 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             for row in summary_rows(items):
                 if row["runs"]:
                     row["start"] = _starts([kw for kw, r in done if kw["concentration"] == row["concentration"]])
+                    row["wall_hours"], row["cpu_hours"] = _cost([r for kw, r in done
+                                                                 if kw["concentration"] == row["concentration"]])
                     points.append((m, n, ra, row))
     table, panels = [], []
     print("figure 7 (resolution): mu_s(c)/mu_s(0) against R/a, mean +- std over seeds (se: of the mean)",
@@ -312,7 +324,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             print(f"{_name(m):<8}{n:>7}{ra:>6.2g}{r['concentration']:>6.3g}{r['runs']:>5}{r['mu_rel']:>9.4f}"
                   f"{r['mu_rel_std']:>8.4f}{se:>8.4f}", file=stream)
         table.append(("point", m, n, ra, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"],
-                      r["mu_rel_std"], se, "", "", "", "", "", r["start"]))
+                      r["mu_rel_std"], se, "", "", "", "", "", r["start"], r["wall_hours"], r["cpu_hours"]))
     for c in [c for c in p["concentrations"] if c > 0]:
         series = []
         for k, m in enumerate(p["methods"]):
@@ -332,7 +344,7 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                       f"({ra[ok].min():g}-{ra[ok].max():g}); slope b = {fit.b:.3g} +- {fit.b_err:.2g}; "
                       f"fit (34) {float(fit34(c)):.4f}, Einstein {float(einstein(c, dim=2)):.4f}", file=stream)
                 table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
-                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof, ""))
+                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof, "", "", ""))
             series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
                            registry.color(m, k), fit))
         panels.append((c, series))
@@ -343,7 +355,8 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                          + (" - SOME RUNS FAILED" if failures else ""))
     _write_csv(Path(out) / "fig7_resolution.csv",
                ["kind", "method", "n_particles", "r_over_a", "concentration", "c_placed", "runs", "mu_rel",
-                "mu_rel_std", "mu_rel_se", "ci_low", "ci_high", "slope_b", "slope_b_err", "chi2_dof", "start"], table)
+                "mu_rel_std", "mu_rel_se", "ci_low", "ci_high", "slope_b", "slope_b_err", "chi2_dof", "start",
+                "wall_hours", "cpu_hours"], table)
     return table
 
 

@@ -69,6 +69,7 @@ class CoarseMethod(AnalyticMethod):
             z = np.random.default_rng([scene.seed, scene.n_particles, round(scene.concentration * 1e6)]).standard_normal()
             res.mu_eff *= (1 + B_COARSE * scene.concentration / 0.3 / ra / theory.fit34(scene.concentration)) \
                 * (1 + 0.02 * z)
+        res.wall_seconds, res.cpu_seconds = 100.0 + scene.seed + ra, 50.0 + scene.seed   # a cost to add up
         if out is not None:
             res.save(out)
         return res
@@ -99,6 +100,13 @@ def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_
         pts = [r for r in rows if r["kind"] == "point" and float(r["concentration"]) == 0.3]
         assert sorted(float(r["r_over_a"]) for r in pts) == [2.0, 3.0, 4.0, 5.0]
         assert all(int(r["runs"]) == 3 for r in pts)
+        # the cost of each point: the sum of its runs' wall and CPU seconds
+        from refsim.sweep import results
+        runs = [r for _, r in results(tmp_path / "coarse_N3600") if r is not None and r.concentration > 0.2]
+        p3 = next(r for r in pts if float(r["r_over_a"]) == 3.0)
+        assert float(p3["wall_hours"]) == pytest.approx(sum(r.wall_seconds for r in runs) / 3600, rel=1e-9)
+        assert float(p3["wall_hours"]) == pytest.approx(3 * (101.0 + 3.0) / 3600, rel=1e-9)
+        assert float(p3["cpu_hours"]) == pytest.approx(3 * 51.0 / 3600, rel=1e-9)
         assert "as a/R -> 0" in out
         png = (tmp_path / "fig7_resolution.png").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
