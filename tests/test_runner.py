@@ -123,3 +123,20 @@ def test_steady_window_starts_after_min_time_and_spans_two_relaxation_times():
     run.sim.run(int(7.5 / run.sim.dt))
     _, start = run.steady_estimate()
     assert not run.window_long_enough(start)          # t = 7.5: at most 2.5 time units after min_time
+
+
+def test_a_measured_transient_longer_than_the_methods_bound_delays_the_window():
+    """``transient = "measured"``: the toy's velocity still relaxes (tau ~ 6, 45 % of v_av) past its
+    declared min_time = 5; the fitted decay ends the transient later, and the steady window starts
+    after that end, where the assumed rule (the default) searches from min_time."""
+    kw = dict(steps=None, until_steady=True, rtol=0.5, max_time=40.0)
+    assumed = run_method(ToyRelax(), scene(**kw))
+    measured = run_method(ToyRelax(), scene(**kw, transient="measured"))
+    assert assumed.transient == {"rule": "assumed", "end": 5.0, "min_time": 5.0}
+    tr = measured.transient
+    assert tr["rule"] == "measured" and tr["reading"] == "confident"
+    assert tr["tau_ci"][0] <= tr["tau"] <= tr["tau_ci"][1]
+    assert tr["end"] > tr["min_time"] == 5.0
+    assert measured.steady_from_time >= tr["end"] - 1e-9
+    # left after min_time: |A| exp(-5 / tau) is above rtol / 4 of v_av, so the end had to move
+    assert abs(tr["amplitude"]) * np.exp(-5.0 / tr["tau"]) > 0.25 * 0.5
