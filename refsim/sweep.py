@@ -239,10 +239,16 @@ def _run_one(kw, folder):
 
 
 def _die_with_parent():
-    """Worker initializer (Linux): a worker dies with the sweep, so ``kill -9`` leaves no orphans."""
+    """Worker initializer: a worker dies with the sweep (Linux), so ``kill -9`` leaves no orphans, and
+    ignores SIGINT outside a run's loop.  Ctrl-C reaches the whole process group; a worker that is
+    idle or still building its scene would otherwise die of it at once and break the pool, leaving the
+    sweep to wait on a broken pool.  The stop is the sweep's to coordinate (:meth:`_Executor.interrupt`):
+    a running run's loop catches SIGINT itself (:class:`refsim.runner._Signals`) and checkpoints, and
+    a worker that is not in one is killed after the grace period."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         import ctypes
-        import signal
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass

@@ -124,10 +124,13 @@ def test_a_scene_path_that_is_no_toml_file_is_one_clear_error(tmp_path, capsys, 
 
 
 @pytest.mark.slow
-def test_ctrl_c_to_a_sweep_stops_dispatching_checkpoints_and_summarises(tmp_path):
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_ctrl_c_to_a_sweep_stops_dispatching_checkpoints_and_summarises(tmp_path, inherited):
     """Ctrl-C (SIGINT to the process group) of a sweep of long runs: no queued run starts its work,
     the running ones write checkpoints, summary.csv of what is done is written, exit 130 within
-    seconds (not after every queued run); the same command then resumes."""
+    seconds (not after every queued run); the same command then resumes.  Also for a sweep that
+    inherits SIGINT ignored, as a background job of a non-interactive shell (``nohup ... &``) does:
+    it used to go on (and a worker hit outside its run's loop died of the signal and broke the pool)."""
     import os
     import signal
     import subprocess
@@ -136,17 +139,26 @@ def test_ctrl_c_to_a_sweep_stops_dispatching_checkpoints_and_summarises(tmp_path
     out = tmp_path / "s"
     argv = [sys.executable, "-m", "refsim.cli", "sweep", "--method", "pd", "--concentrations", "0", "--seeds", "4",
             "--particles", "400", "--steps", "400000", "--workers", "2", "--out", str(out)]
-    p = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+    def ignore_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    p = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=ignore_sigint if inherited == "ignored" else None)
     deadline = time.monotonic() + 60
     while len(list(out.glob("runs/*"))) < 2 and time.monotonic() < deadline:
         time.sleep(0.2)
     time.sleep(3.0)
     t0 = time.monotonic()
     os.killpg(p.pid, signal.SIGINT)
-    _, err = p.communicate(timeout=60)
+    try:
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 130, err
     assert time.monotonic() - t0 < 20
     assert (out / "summary.csv").exists() and "interrupted" in err
+    assert "BrokenProcessPool" not in err
     assert len(list(out.glob("runs/*/checkpoint.npz"))) >= 2
     assert not list(out.glob("runs/*/result.json"))
 

@@ -59,14 +59,17 @@ def cmd_sweep(a) -> int:
 
     def _term(signum, frame):           # SIGTERM like Ctrl-C: stop, checkpoint, summarise
         raise KeyboardInterrupt
-    old = signal.signal(signal.SIGTERM, _term)
+    # SIGINT explicitly too: a sweep started as a background job of a non-interactive shell (nohup
+    # ... &) inherits SIGINT ignored, and would then not stop on Ctrl-C or `kill -INT`
+    old = {s: signal.signal(s, _term) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         rows = sweep(**kw)
     except SweepError as exc:
         print(f"refsim: error: {exc}", file=sys.stderr)
         return 3
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for s, h in old.items():
+            signal.signal(s, h)
     print_summary(rows)
     print(f"wrote {Path(a.out) / SUMMARY_FILE}")
     return 0
