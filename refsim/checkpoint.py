@@ -84,18 +84,17 @@ def _type_name(cls) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+def _declared(cls, attr: str) -> frozenset:
+    """The attribute names a class and its bases list in ``attr`` (``checkpoint_transient`` or
+    ``checkpoint_added``)."""
+    names = set()
+    for c in cls.__mro__:
+        names.update(getattr(c, attr, ()) or ())
+    return frozenset(names)
+
+
 def _transient(cls) -> frozenset:
-    names = set()
-    for c in cls.__mro__:
-        names.update(getattr(c, "checkpoint_transient", ()) or ())
-    return frozenset(names)
-
-
-def _added(cls) -> frozenset:
-    names = set()
-    for c in cls.__mro__:
-        names.update(getattr(c, "checkpoint_added", ()) or ())
-    return frozenset(names)
+    return _declared(cls, "checkpoint_transient")
 
 
 def _pairs_type():
@@ -514,7 +513,8 @@ class _Restorer:
         cls, d = type(fresh), vars(fresh)
         skip = _transient(cls)
         saved = [k for k, _ in state]
-        missing = [k for k in d if k not in skip and k not in saved and k not in _added(cls)]
+        added = _declared(cls, "checkpoint_added")
+        missing = [k for k in d if k not in skip and k not in saved and k not in added]
         if missing:
             raise _Mismatch(f"{path}: the checkpoint lacks attribute(s) {', '.join(missing)} of a fresh "
                             f"{cls.__name__}")

@@ -437,7 +437,7 @@ class Run:
 
     def progress_text(self) -> str:
         """One line on where the run is and what its stopping rule waits for, with an ETA."""
-        sim, info = self.sim, self.sim.info
+        sim = self.sim
         v = self.com.v[-1] if self.com.v else float("nan")
         rate = sim.state.n * sim.step_count / self.wall_seconds if self.wall_seconds else 0.0
         tail = f"v_com = {v:.5g}, {rate / 1e6:.2f} M particle-steps/s"

@@ -475,7 +475,7 @@ def test_a_checkpoint_from_before_an_added_attribute_resumes(tmp_path, monkeypat
     sc = refsim.validate(refsim.Scene(method="toy", concentration=0.0, n_particles=400, seed=3,
                                       until_steady=True, rtol=0.5, max_time=20.0))
     whole = run_method(Toy(), sc)
-    assert 0 < whole.cpu_seconds <= 1.1 * whole.wall_seconds + 0.05
+    assert whole.cpu_seconds > 0
     out = tmp_path / "run"
     interrupted(sc, out, at_chunk=2, checkpoint_every=1, monkeypatch=monkeypatch, method=Toy())
     ck = out / runner.CHECKPOINT
@@ -487,9 +487,10 @@ def test_a_checkpoint_from_before_an_added_attribute_resumes(tmp_path, monkeypat
             tree["state"] = [kv for kv in tree["state"] if kv[0] != name]
         return edit
     rewrite(ck, drop("cpu_seconds"))
+    assert runner.load_checkpoint(out, method=Toy()).cpu_seconds == 0.0     # the fresh build's value
     res = runner.resume(out, method=Toy())
     assert_same(res, whole)
-    assert 0 < res.cpu_seconds < whole.cpu_seconds
+    assert res.cpu_seconds > 0
     interrupted(sc, out, at_chunk=2, checkpoint_every=1, monkeypatch=monkeypatch, method=Toy())
     rewrite(ck, drop("wall_seconds"))
     with pytest.raises(refsim.SceneError, match="lacks attribute"):

@@ -166,15 +166,11 @@ class SPHMethod(Method):
     #: transient from the exact start (measured at N = 900 from rest: v_av 1.5 % below (10) at
     #: n = 0.5, 0.6 % above at n = 1.4)
     POWER_LAW_MISMATCH = 0.03
-    #: the start-up transient must have decayed below this fraction of the asked standard error
-    #: ``rtol`` before the average may begin (min_time): the run's own rule (refsim.scene)
-    TRANSIENT_PER_RTOL = TRANSIENT_PER_RTOL
-
     @classmethod
     def transient_allowance(cls, scene) -> float:
         """Relative size of the start-up transient left at ``min_time``: ``rtol / 4``, so it cannot
         matter against the error bar, and a loose rtol does not pay for a tight one's wait."""
-        return cls.TRANSIENT_PER_RTOL * float(scene.rtol)
+        return TRANSIENT_PER_RTOL * float(scene.rtol)   # the run's own rule (refsim.scene)
 
     @classmethod
     def run_times(cls, scene, tau: float, proppant: bool) -> tuple[float, float]:
