@@ -109,7 +109,7 @@ def resolution(panels, path, caption=None) -> None:
             hi += list(np.asarray(mu) + e) + ([fit.mu_inf] if fit is not None else [])
             x = 1.0 / np.asarray(ra, float)
             xmax = max(xmax, float(np.max(x)) * 1.08 if len(x) else xmax)
-            ax.errorbar(x, mu, yerr=nan_to_zero(std), fmt="os"[k % 2], ms=5, capsize=3, color=color, mfc="none",
+            ax.errorbar(x, mu, yerr=nan_to_zero(std), fmt="osD"[k % 3], ms=5, capsize=3, color=color, mfc="none",
                         label=label)
             if fit is not None:
                 xx = np.linspace(0.0, float(np.max(x)), 50)
@@ -125,7 +125,7 @@ def resolution(panels, path, caption=None) -> None:
                ylim=(min(lo) - 0.15 * span, max(hi) + 0.35 * span))
         top = ax.secondary_xaxis("top", functions=(lambda v: 1.0 / np.maximum(v, 1e-9),
                                                     lambda v: 1.0 / np.maximum(v, 1e-9)))
-        top.set_xticks([2, 3, 4, 5, 7, 10, 20])
+        top.set_xticks([2, 3, 4, 5, 7, 10, 14])
         top.set_xlabel("R / a")
         ax.legend(fontsize=7)
     save(fig, path, caption)

@@ -92,6 +92,8 @@ PRESETS = {
         # R/a = R/w sqrt(N) = 2, 3, 4, 5, 7, 10 (the paper's N = 4e4 is R/a = 10)
         "resolution_particles": {"sph": [1600, 3600, 6400, 10000, 19600, 40000],
                                  "pd": [1600, 3600, 6400, 10000]},
+        # the paper's own convergence check, R/a 10 -> 14 (N = 8e4) at c = 0.3: one seed, off the fit
+        "resolution_check": {"sph": {"particles": [80000], "concentrations": [0.0, 0.3], "seeds": 1}},
         "seeds": 3,
         "concentrations": [0.0, 0.15, 0.3],
         "rtol": None,                   # the runs' default stopping rule (rtol 0.03)
@@ -247,6 +249,15 @@ def _cost(results) -> tuple:
     return wall, (sum(cpu) / 3600.0 if cpu and len(cpu) == len(results) else "")
 
 
+def _run_error(mu_rel, runs, refs) -> float:
+    """The standard error of a ``mu_rel`` of one seed from the runs' own errors: the relative
+    ``mu_eff_stderr`` of the runs at c and of the c = 0 reference ``refs``, each of a mean over its runs,
+    added in quadrature (nan without a reference)."""
+    def rel(rs):
+        return math.sqrt(sum((r.mu_eff_stderr / r.mu_eff) ** 2 for r in rs)) / len(rs) if rs else math.nan
+    return float(mu_rel * math.hypot(rel(runs), rel(refs)))
+
+
 def resolution_folder(out, method, n) -> Path:
     """The sweep folder of one (method, N) point of the resolution study: ``DIR/<method>_N<N>``."""
     return Path(out) / f"{method}_N{n}"
@@ -282,8 +293,12 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
     (:func:`resolution_folder`), the approach to R/a -> inf fitted by
     :func:`refsim.analysis.fit_resolution`.  ``existing``: run nothing, draw the finished runs.
 
+    The preset's ``resolution_check`` adds points of their own concentrations and seeds (the paper's
+    R/a = 14 at c = 0.3, one seed); a point of one seed has no seed scatter: it is drawn with its
+    run's own error and left out of the fit, whose weights are standard errors over seeds.
+
     Writes ``fig7_resolution.png`` and ``fig7_resolution.csv`` (rows ``point``: mean +- std over
-    seeds and the standard error of the mean per (method, N, c), the start profiles and the cost of
+    seeds and the standard error of the mean per (method, N, c) (one seed: its run's error), the start profiles and the cost of
     the runs, ``wall_hours`` and ``cpu_hours`` (:func:`_cost`); rows ``fit``: mu_inf with its
     confidence interval) and prints the table."""
     from .analysis import fit_resolution
@@ -293,11 +308,14 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
     failures = executor.pop("failures", None)
     points = []          # (method, n, R/a, row)
     for m in p["methods"]:
-        for n in sorted(p["resolution_particles"][m], reverse=True):     # longest first
+        check = p.get("resolution_check", {}).get(m, {})
+        todo = [(n, p["concentrations"], p["seeds"]) for n in p["resolution_particles"][m]] \
+            + [(n, check["concentrations"], check["seeds"]) for n in check.get("particles", [])]
+        for n, concentrations, seeds in sorted(todo, reverse=True):     # longest first
             folder = resolution_folder(out, m, n)
             if not existing:
                 try:
-                    _sweep.sweep([m], p["concentrations"], p["seeds"], particles=[n], out=folder, **executor, **run)
+                    _sweep.sweep([m], concentrations, seeds, particles=[n], out=folder, **executor, **run)
                 except _sweep.SweepError as exc:
                     if failures is None:
                         raise
@@ -310,8 +328,11 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             for row in summary_rows(items):
                 if row["runs"]:
                     row["start"] = _starts([kw for kw, r in done if kw["concentration"] == row["concentration"]])
-                    row["wall_hours"], row["cpu_hours"] = _cost([r for kw, r in done
-                                                                 if kw["concentration"] == row["concentration"]])
+                    runs = [r for kw, r in done if kw["concentration"] == row["concentration"]]
+                    row["wall_hours"], row["cpu_hours"] = _cost(runs)
+                    if row["runs"] == 1 and row["concentration"] > 0:       # no seed scatter to use
+                        row["mu_rel_err"] = _run_error(row["mu_rel"], runs,
+                                                       [r for kw, r in done if kw["concentration"] == 0.0])
                     points.append((m, n, ra, row))
     table, panels = [], []
     print("figure 7 (resolution): mu_s(c)/mu_s(0) against R/a, mean +- std over seeds (se: of the mean)",
@@ -331,22 +352,29 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             pts = sorted([(ra, r) for mm, n, ra, r in points if mm == m and r["concentration"] == c])
             if not pts:
                 continue
-            ra = np.array([q[0] for q in pts])
-            mu = np.array([q[1]["mu_rel"] for q in pts])
-            std = np.array([q[1]["mu_rel_std"] for q in pts])
-            se = np.array([q[1]["mu_rel_se"] for q in pts])
-            fit = None
-            ok = np.isfinite(se) & (se > 0) & np.isfinite(mu)
-            if np.unique(ra[ok]).size >= 2:
-                fit = fit_resolution(ra[ok], mu[ok], se[ok])
-                print(f"{_name(m)} c = {c:g}: mu_rel -> {fit.mu_inf:.4f} +- {fit.mu_inf_err:.4f} "
-                      f"(95 % CI [{fit.ci[0]:.4f}, {fit.ci[1]:.4f}]) as a/R -> 0 from {fit.points} R/a "
-                      f"({ra[ok].min():g}-{ra[ok].max():g}); slope b = {fit.b:.3g} +- {fit.b_err:.2g}; "
-                      f"fit (34) {float(fit34(c)):.4f}, Einstein {float(einstein(c, dim=2)):.4f}", file=stream)
-                table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
-                              fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof, "", "", ""))
-            series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
-                           registry.color(m, k), fit))
+            one = [q for q in pts if q[1]["runs"] < 2]        # one seed: no seed scatter, off the fit
+            pts = [q for q in pts if q[1]["runs"] >= 2]
+            if pts:
+                ra = np.array([q[0] for q in pts])
+                mu = np.array([q[1]["mu_rel"] for q in pts])
+                std = np.array([q[1]["mu_rel_std"] for q in pts])
+                se = np.array([q[1]["mu_rel_se"] for q in pts])
+                fit = None
+                ok = np.isfinite(se) & (se > 0) & np.isfinite(mu)
+                if np.unique(ra[ok]).size >= 2:
+                    fit = fit_resolution(ra[ok], mu[ok], se[ok])
+                    print(f"{_name(m)} c = {c:g}: mu_rel -> {fit.mu_inf:.4f} +- {fit.mu_inf_err:.4f} "
+                          f"(95 % CI [{fit.ci[0]:.4f}, {fit.ci[1]:.4f}]) as a/R -> 0 from {fit.points} R/a "
+                          f"({ra[ok].min():g}-{ra[ok].max():g}); slope b = {fit.b:.3g} +- {fit.b_err:.2g}; "
+                          f"fit (34) {float(fit34(c)):.4f}, Einstein {float(einstein(c, dim=2)):.4f}", file=stream)
+                    table.append(("fit", m, "", "inf", c, "", fit.points, fit.mu_inf, "", fit.mu_inf_err,
+                                  fit.ci[0], fit.ci[1], fit.b, fit.b_err, fit.chi2_dof, "", "", ""))
+                series.append((f"{_name(m)}, mean $\\pm$ std over seeds", ra, mu, std,
+                               registry.color(m, k), fit))
+            if one:
+                series.append((f"{_name(m)}, one seed $\\pm$ its own error", np.array([q[0] for q in one]),
+                               np.array([q[1]["mu_rel"] for q in one]),
+                               np.array([q[1]["mu_rel_se"] for q in one]), registry.color(m, k), None))
         panels.append((c, series))
     if panels:
         plots.resolution(panels, Path(out) / "fig7_resolution.png",

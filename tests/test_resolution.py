@@ -70,6 +70,7 @@ class CoarseMethod(AnalyticMethod):
             res.mu_eff *= (1 + B_COARSE * scene.concentration / 0.3 / ra / theory.fit34(scene.concentration)) \
                 * (1 + 0.02 * z)
         res.wall_seconds, res.cpu_seconds = 100.0 + scene.seed + ra, 50.0 + scene.seed   # a cost to add up
+        res.mu_eff_stderr = (0.004 if scene.concentration > 0 else 0.003) * res.mu_eff     # a run's own error
         if out is not None:
             res.save(out)
         return res
@@ -133,6 +134,37 @@ def test_reproduce_fig7_resolution_extrapolates_and_redraws_without_running(tmp_
                                                    and float(r["concentration"]) == 0.3)
         assert float(pooled[("point", 5.0, 0.3)]["mu_rel"]) != pytest.approx(
             float(next(r for r in pts if float(r["r_over_a"]) == 5.0)["mu_rel"]), rel=1e-9)
+    finally:
+        registry.unregister(plugin)
+
+
+def test_a_one_seed_check_is_drawn_with_its_own_error_and_left_out_of_the_fit(tmp_path, monkeypatch):
+    """The preset's resolution_check (the paper's R/a = 14, one seed) runs only its own concentrations
+    and seeds; its point's se is the runs' own error and the fit is that of the other points alone."""
+    monkeypatch.setitem(reproduce.PRESETS, "resolution",
+                        {**reproduce.PRESETS["resolution"], "methods": ["coarse"],
+                         "resolution_particles": {"coarse": [1600, 3600, 6400]},
+                         "resolution_check": {"coarse": {"particles": [10000], "concentrations": [0.0, 0.3],
+                                                         "seeds": 1}}})
+    plugin = _Coarse()
+    registry.register(plugin, name="test-coarse")
+    try:
+        assert main(["reproduce", "fig7", "--resolution", "--workers", "1", "--out", str(tmp_path)]) == 0
+        from refsim.sweep import results
+        check = [(kw["concentration"], kw["seed"]) for kw, r in results(tmp_path / "coarse_N10000")]
+        assert sorted(check) == [(0.0, 0), (0.3, 0)]
+        rows = list(csv.DictReader(open(tmp_path / "fig7_resolution.csv")))
+        one = [r for r in rows if r["kind"] == "point" and r["r_over_a"] == "5.0"]
+        assert [(float(r["concentration"]), int(r["runs"])) for r in one] == [(0.0, 1), (0.3, 1)]
+        assert float(one[1]["mu_rel_se"]) == pytest.approx(float(one[1]["mu_rel"]) * math.hypot(0.004, 0.003),
+                                                           rel=1e-9)
+        pts = sorted((float(r["r_over_a"]), float(r["mu_rel"]), float(r["mu_rel_se"])) for r in rows
+                     if r["kind"] == "point" and float(r["concentration"]) == 0.3 and int(r["runs"]) > 1)
+        assert [q[0] for q in pts] == [2.0, 3.0, 4.0]
+        want = fit_resolution(*map(np.array, zip(*pts)))
+        fit = next(r for r in rows if r["kind"] == "fit" and float(r["concentration"]) == 0.3)
+        assert int(fit["runs"]) == 3
+        assert float(fit["mu_rel"]) == pytest.approx(want.mu_inf, rel=1e-12)
     finally:
         registry.unregister(plugin)
 
