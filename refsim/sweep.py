@@ -208,19 +208,44 @@ def check_run_folder(folder) -> None:
                          f"folder of the sweep, not {what}: delete it (rm {folder}) and run the same command again")
 
 
-def run_one(kw: dict, folder: str):
+#: seconds between the progress lines of a running run of a sweep (``progress=True``), on stderr
+RUN_PROGRESS_EVERY = 60.0
+
+
+def run_one(kw: dict, folder: str, progress_every=None):
     """Run one scene into ``folder`` (continuing its checkpoint if it holds one of this scene).
 
     Executed in a worker (process, thread or Dask worker); returns the :class:`refsim.Result`
     so the sweep can also save it where workers do not share the sweep's file system.
+    ``progress_every``: seconds between lines ``<run>: <Run.progress_text>`` on the worker's
+    stderr while the run goes on (None: none; the sweep reports the finished run itself).
     """
     try:
-        return _run_one(kw, Path(folder))
+        return _run_one(kw, Path(folder), _run_progress(Path(folder).name, progress_every))
     except Exception as exc:  # e.g. DivergenceError, whose pickle a process pool cannot send back
         raise RunFailed(f"{type(exc).__name__}: {exc}") from None
 
 
-def _run_one(kw, folder):
+def _run_progress(key, every):
+    """``progress(run)`` printing ``key: run.progress_text()`` every ``every`` s, first after
+    ``every`` s (a short run says nothing until the sweep reports it done); None for ``every`` None."""
+    if every is None:
+        return None
+    last = [time.monotonic()]
+
+    def show(run):
+        now = time.monotonic()
+        if run.done or now - last[0] < every:
+            return
+        last[0] = now
+        try:
+            print(f"{key}: {run.progress_text()}", file=sys.stderr, flush=True)
+        except (BrokenPipeError, ValueError):  # a closed stream: the run goes on
+            pass
+    return show
+
+
+def _run_one(kw, folder, progress=None):
     from .runner import CHECKPOINT
     ck = folder / CHECKPOINT
     if ck.exists():
@@ -232,10 +257,10 @@ def _run_one(kw, folder):
         if same:
             for tmp in folder.glob(".*.tmp"):  # left by a write that was killed
                 tmp.unlink()
-            return api.resume(folder)
+            return api.resume(folder, progress=progress)
     if folder.exists():
         shutil.rmtree(folder)  # a half-written run is never reused
-    return api.run(out=folder, **kw)
+    return api.run(out=folder, progress=progress, **kw)
 
 
 def _die_with_parent():
@@ -337,7 +362,9 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     overwrite : bool
         Discard a sweep of another spec (its runs too) in ``out``.
     progress : bool or callable
-        True: one line per finished run on stderr; a callable gets ``(done, total, key, result_or_exc)``.
+        True: one line per finished run on stderr, and every :data:`RUN_PROGRESS_EVERY` s a line from
+        each running run (where it is, what its stopping rule waits for, an ETA); a callable gets
+        ``(done, total, key, result_or_exc)`` per finished run.
     **fields
         Run options shared by every run: ``steps``, ``time``, ``until_steady``, ``rtol``,
         ``max_time``, ``init``, ``dt_factor``, ``viscosity_model``, ``start_mu_rel``, ``carrier``,
@@ -407,7 +434,8 @@ def _run_all(ex, todo, out, total, progress, say) -> list:
     # longest first (largest N, runs with proppant before c = 0), so the workers finish together;
     # results are read back in spec order, so the order of submission changes no number
     todo = sorted(todo, key=lambda t: (-t[1]["n_particles"], t[1]["concentration"] <= 0))
-    futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k)): (k, kw) for k, kw in todo}
+    every = RUN_PROGRESS_EVERY if progress is True else None
+    futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k), every): (k, kw) for k, kw in todo}
     pending = set(futures)
     while pending:
         finished, pending = wait(pending, return_when=FIRST_COMPLETED)

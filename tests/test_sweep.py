@@ -204,6 +204,27 @@ def test_a_run_with_a_checkpoint_continues_from_it(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_running_run_of_a_sweep_reports_its_progress_and_the_same_numbers(tmp_path, monkeypatch, capfd):
+    """A sweep's worker prints where its run is (``<run>: step k/K ...``) every RUN_PROGRESS_EVERY s
+    while it goes on, through the CLI and its process pool (the runner reports about once a second:
+    a run of a few seconds); the lines change no number, and --quiet has none."""
+    if not _pd_ready():
+        pytest.skip("pd is not runnable yet")
+    monkeypatch.setattr(sw, "RUN_PROGRESS_EVERY", 0.0)
+    argv = ["sweep", "--method", "pd", "--concentrations", "0", "--seeds", "1", "--particles", "1600",
+            "--steps", "4000", "--workers", "1", "--out"]
+    assert main(argv + [str(tmp_path / "loud")]) == 0
+    err = capfd.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("pd_c0_N1600_gdef_s0: step ")]
+    assert len(lines) >= 1 and all("/4000 (" in ln and "ETA" in ln for ln in lines), err
+    assert err.index(lines[0]) < err.index("pd_c0_N1600_gdef_s0: mu_eff")      # before it is done
+    assert main(argv + [str(tmp_path / "quiet"), "--quiet"]) == 0
+    assert capfd.readouterr().err == ""
+    loud, quiet = (refsim.Result.load(tmp_path / f / "runs" / "pd_c0_N1600_gdef_s0") for f in ("loud", "quiet"))
+    assert (loud.v_av, loud.mu_eff) == (quiet.v_av, quiet.mu_eff)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["noisy", "pd"])
 def test_sweep_killed_at_random_moments_resumes_to_the_same_numbers(tmp_path, method, noisy):
     """SIGKILL the `refsim sweep` process a few times at random moments, re-run the same command:
