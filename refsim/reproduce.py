@@ -345,7 +345,8 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             print(f"{_name(m):<8}{n:>7}{ra:>6.2g}{r['concentration']:>6.3g}{r['runs']:>5}{r['mu_rel']:>9.4f}"
                   f"{r['mu_rel_std']:>8.4f}{se:>8.4f}", file=stream)
         table.append(("point", m, n, ra, r["concentration"], r["c_placed"], r["runs"], r["mu_rel"],
-                      r["mu_rel_std"], se, "", "", "", "", "", r["start"], r["wall_hours"], r["cpu_hours"]))
+                      r["mu_rel_std"] if r["runs"] > 1 else "",                     # one seed: no std
+                      se, "", "", "", "", "", r["start"], r["wall_hours"], r["cpu_hours"]))
     for c in [c for c in p["concentrations"] if c > 0]:
         series = []
         for k, m in enumerate(p["methods"]):

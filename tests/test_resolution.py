@@ -155,7 +155,8 @@ def test_a_one_seed_check_is_drawn_with_its_own_error_and_left_out_of_the_fit(tm
         assert sorted(check) == [(0.0, 0), (0.3, 0)]
         rows = list(csv.DictReader(open(tmp_path / "fig7_resolution.csv")))
         one = [r for r in rows if r["kind"] == "point" and r["r_over_a"] == "5.0"]
-        assert [(float(r["concentration"]), int(r["runs"])) for r in one] == [(0.0, 1), (0.3, 1)]
+        assert [(float(r["concentration"]), int(r["runs"]), r["mu_rel_std"]) for r in one] == [(0.0, 1, ""),
+                                                                                               (0.3, 1, "")]
         assert float(one[1]["mu_rel_se"]) == pytest.approx(float(one[1]["mu_rel"]) * math.hypot(0.004, 0.003),
                                                            rel=1e-9)
         pts = sorted((float(r["r_over_a"]), float(r["mu_rel"]), float(r["mu_rel_se"])) for r in rows
