@@ -317,24 +317,31 @@ class Run:
 
     def advance(self, progress=None, checkpoint_dir=None, checkpoint_every=None, checkpoint_seconds=None,
                 interrupted=None):
-        """Run until the stopping rule says so (or ``interrupted()`` returns a signal number, checked
-        between chunks of at most 200 steps); calls ``progress(run)`` now and then."""
+        """Run until the stopping rule says so (or ``interrupted()`` returns a signal number, asked
+        after every step: a chunk of a large N outlasts a sweep's grace period); calls
+        ``progress(run)`` now and then.  The rule's checks, checkpoints and reports happen at the
+        ends of chunks of at most 200 steps, at multiples of the chunk whatever step the run was
+        stopped and resumed at, so a run interrupted mid-chunk continues to the same numbers."""
         sim = self.sim
         last_ckpt_step, last_ckpt_wall = sim.step_count, _time.monotonic()
         last_report = 0.0
         chunk = max(1, min(self.check_every, 200))
+        stop = None if interrupted is None else (lambda: interrupted() is not None)
         while not self.done:
-            if interrupted is not None and interrupted() is not None:
+            if stop is not None and stop():
                 break
-            n = min(chunk, self.max_steps - sim.step_count)
+            n = min(chunk - sim.step_count % chunk, self.max_steps - sim.step_count)
             if n <= 0:
                 self.stopped_because = self.stopped_because or "reached the requested length"
                 self.done = True
                 break
             t0, c0 = _time.perf_counter(), _time.process_time()
-            sim.run(n)
+            end = sim.step_count + n
+            sim.run(n, stop=stop)
             self.wall_seconds += _time.perf_counter() - t0
             self.cpu_seconds += _time.process_time() - c0
+            if sim.step_count < end and stop is not None and stop():
+                break                       # interrupted mid-chunk: no check here (finish checkpoints)
             if self.adaptive and sim.step_count >= self.min_steps and sim.step_count % self.check_every < chunk:
                 self.check_steady()
             if sim.step_count >= self.max_steps and not self.done:

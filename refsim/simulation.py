@@ -289,12 +289,15 @@ class Simulation:
             if self.step_count % every == 0:
                 obs(self)
 
-    def run(self, n_steps: int, callback=None, callback_every: int = 100) -> None:
-        """Advance ``n_steps`` steps, calling ``callback(sim)`` every ``callback_every`` steps."""
+    def run(self, n_steps: int, callback=None, callback_every: int = 100, stop=None) -> None:
+        """Advance ``n_steps`` steps, calling ``callback(sim)`` every ``callback_every`` steps;
+        ``stop()``, asked after every step, ends the call early when true (a signal to the runner)."""
         for k in range(int(n_steps)):
             self.step()
             if callback is not None and (k + 1) % callback_every == 0:
                 callback(self)
+            if stop is not None and stop():
+                return
 
     # --- diagnostics -------------------------------------------------------------
     def momentum(self) -> np.ndarray:

@@ -91,6 +91,35 @@ def test_a_signal_stops_a_run_with_a_checkpoint_and_says_how_to_resume(tmp_path,
     assert 0 < checkpoint.read(out / "checkpoint.npz").info["step"] < 1000000
 
 
+def test_a_signal_mid_chunk_stops_at_that_step_and_resumes_to_the_same_numbers(tmp_path, monkeypatch):
+    """A signal is heard after the step it arrives in, not at the end of a 200-step chunk (at N = 8e4 a
+    chunk outlasts a sweep's 8 s grace); the resumed run's chunks end at the uninterrupted run's steps
+    (checks, checkpoints and reports where they would have been) and its numbers are the same."""
+    import signal
+    from refsim.registry import get_method
+    from refsim.runner import resume, start_run
+    from refsim.simulation import Simulation
+    ends = []
+    real = Simulation.run
+    monkeypatch.setattr(Simulation, "run", lambda sim, n, *a, **k: (real(sim, n, *a, **k), ends.append(sim.step_count)))
+    kw = dict(method="pd", n_particles=400, seed=4, steps=700)
+    whole = refsim.run(**kw)
+    assert ends == [200, 400, 600, 700]
+    ends.clear()
+    run = start_run(get_method("pd"), refsim.make_scene(**kw))
+
+    def interrupted():                   # asked after every step: a SIGINT during step 250
+        return signal.SIGINT if run.sim.step_count == 250 else None
+    run.advance(checkpoint_dir=tmp_path, checkpoint_every=10 ** 6, interrupted=interrupted)
+    assert run.sim.step_count == 250 and not run.done and ends == [200, 250]
+    run.save_checkpoint(tmp_path)
+    ends.clear()
+    res = resume(tmp_path)
+    assert ends == [400, 600, 700]
+    assert (res.v_av, res.mu_eff, res.steps) == (whole.v_av, whole.mu_eff, whole.steps)
+    assert np.array_equal(res.series["com_velocity"], whole.series["com_velocity"])
+
+
 def test_resume_refuses_flags_it_would_ignore(tmp_path, capsys):
     assert main(["run", "--resume", str(tmp_path), "--steps", "5", "--method", "sph", "--out", "x"]) == 2
     err = capsys.readouterr().err
