@@ -306,7 +306,7 @@ class _Executor:
 
     def interrupt(self):
         """Ctrl-C or SIGTERM: dispatch nothing more, ask the local workers' running runs to stop (each
-        writes a checkpoint at its next chunk boundary, :class:`refsim.runner.RunInterrupted`), and
+        writes a checkpoint after its current step, :class:`refsim.runner.RunInterrupted`), and
         wait for them; a Dask cluster's tasks are cancelled."""
         if self.own and self.client is None:
             import signal

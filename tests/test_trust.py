@@ -68,7 +68,7 @@ def test_temporaries_of_a_killed_write_are_removed_by_the_next_run(tmp_path):
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_a_signal_stops_a_run_with_a_checkpoint_and_says_how_to_resume(tmp_path, sig):
-    """SIGINT/SIGTERM to `refsim run`: a checkpoint at the next chunk boundary (no waiting for the
+    """SIGINT/SIGTERM to `refsim run`: a checkpoint after the current step (no waiting for the
     60 s one), one line saying how to resume, exit 130; the checkpoint is whole and readable."""
     import signal
     import subprocess
