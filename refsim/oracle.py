@@ -52,8 +52,8 @@ SUBSAMPLE = 8
 #: the mesh levels of :func:`mu_rel`, in grid cells per disk radius R / h (a c = 0.3 layout of
 #: R = w/20 in about 40 CPU-s and 1.5 GB)
 LEVELS = (12, 16, 20, 24, 32, 40)
-#: cheaper levels for many layouts (figure 6's band): about 5 CPU-s a layout at R = w/20
-QUICK_LEVELS = (8, 10, 12, 16)
+#: cheaper levels for many layouts (figure 6's band): about 10 CPU-s a layout at R = w/20
+QUICK_LEVELS = (12, 16, 20, 24)
 #: a layout of more disks than this is refused before any work
 MAX_DISKS = 20000
 #: unknowns of one solve above which :func:`solve` refuses (memory: ~2.5 kB per unknown in the LU)
@@ -517,6 +517,32 @@ def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = F
     return OracleResult(mu_rel=float(value), error=float(err), scatter=scatter, concentration=lay.concentration,
                         n_disks=len(lay.centres), fixed=fixed, density_ratio=lay.density_ratio, levels=rows,
                         upper=upper, flow=flow, layout=lay, cpu_seconds=time.process_time() - t0, peak_rss_mb=rss)
+
+
+# ------------------------------------------------------------------------------------ run layouts
+def fresh_layout(concentration: float, seed: int, *, width: float = 60.0, radius_ratio: float = 0.05,
+                 radius_over_a: float = 10.0, density_ratio: float = 2.0) -> Layout:
+    """The disks refsim's generator places for a run of this concentration and seed, before any
+    method's equilibration: :func:`refsim.channel.place_disks` with the gaps the runs use (half the
+    member spacing a = R / radius_over_a), in the square box L = w, from ``default_rng(seed)``
+    (a run's first draws)."""
+    from .channel import place_disks
+    R = radius_ratio * width
+    a = R / radius_over_a
+    n = int(round(concentration * width * width / (math.pi * R * R)))
+    c = place_disks(n, R, width, gap=0.5 * a, wall_gap=0.5 * a, rng=np.random.default_rng(seed))
+    return Layout(c, R, width, width, density_ratio)
+
+
+def band(path=None) -> list:
+    """The committed oracle band of figure 6 (``refsim/data/oracle_band.json``: <mu_rel> over fresh
+    layouts per concentration, with n, the standard error across layouts and how it was made), or
+    [] when the file is absent."""
+    import json
+    p = Path(__file__).parent / "data" / "oracle_band.json" if path is None else Path(path)
+    if not p.is_file():
+        return []
+    return json.loads(p.read_text())["points"]
 
 
 # ------------------------------------------------------------------------------------ run layouts
