@@ -67,10 +67,12 @@ def profiles(panels, path, caption=None) -> None:
     save(fig, path, caption)
 
 
-def relative_viscosity(panels, path, caption=None, einstein=True, fit34=True) -> None:
+def relative_viscosity(panels, path, caption=None, einstein=True, fit34=True, band=None) -> None:
     """Figures 6 and 7: mu_s(c)/mu_s(0) against c, with the 2D Einstein line (1) and the fit (34).
 
     ``panels``: list of ``(title, [(label, c, mu_rel, err, marker, color), ...])``; ``err`` may be None.
+    ``band``: ``(label, c, mu_rel, err)`` drawn on every panel as a line with a shaded +- 2 err (the
+    Stokes oracle's mean over layouts, :func:`refsim.oracle.band`).
     """
     from .theory import einstein as _einstein, fit34 as _fit34
     fig, axes = _figure(len(panels))
@@ -81,6 +83,11 @@ def relative_viscosity(panels, path, caption=None, einstein=True, fit34=True) ->
             ax.plot(c, _einstein(c, dim=2), "k-", lw=1, label="Einstein 2D (1): 1 + 2c")
         if fit34:
             ax.plot(c, _fit34(c), "k--", lw=1, label="fit (34): 1 + 2c + 28.5 c$^3$")
+        if band is not None:
+            blabel, bc, bmu, berr = band
+            bc, bmu, berr = (np.asarray(v, float) for v in (bc, bmu, berr))
+            ax.plot(bc, bmu, "-", color="0.45", lw=1.2, label=blabel)
+            ax.fill_between(bc, bmu - 2 * berr, bmu + 2 * berr, color="0.6", alpha=0.35, lw=0)
         for label, cc, mu, err, marker, color in series:
             ax.errorbar(cc, mu, yerr=err, fmt=marker, ms=5, capsize=3, color=color, mfc="none", label=label)
         ax.set(title=title, xlabel="proppant concentration c", ylabel=r"$\mu_s(c)/\mu_s(0)$")

@@ -232,12 +232,30 @@ def fig6(p, out, stream=None, **executor):
         panels_series.append((f"{_name(m)}, mean $\\pm$ std over {K} seeds",
                               [r["c_placed"] for r in sel], [r["mu_rel"] for r in sel],
                               plots.nan_to_zero([r["mu_rel_std"] for r in sel]), "os^Dv"[k % 5], registry.color(m, k)))
+    band = _oracle_band(stream)
     plots.relative_viscosity([("", panels_series)], Path(out) / "fig6.png",
                              f"Figure 6: relative viscosity, N = {p['particles']}, {K} seeds"
-                             + _caveat(executor))
+                             + _caveat(executor), band=band)
     _write_csv(Path(out) / "fig6.csv", ["method", "concentration", "c_placed", "n_particles", "runs", "mu_rel",
                                         "mu_rel_std", "mu_rel_err", "einstein", "fit34"], table)
     return table
+
+
+def _oracle_band(stream):
+    """The Stokes oracle's band for figure 6 (committed data, :func:`refsim.oracle.band`), printed;
+    None when absent."""
+    from .oracle import band
+    pts = [b for b in band() if b["n"] > 1]
+    if not pts:
+        return None
+    n = min(b["n"] for b in pts)
+    print(f"Stokes oracle (steady Stokes flow of fresh layouts, R = w/20, rho_p = 2 rho_f): mean +- standard "
+          f"error over n layouts", file=stream)
+    for b in pts:
+        print(f"  c = {b['c_placed']:.4f}: {b['mu_rel']:.4f} +- {b['stderr']:.4f} (n = {b['n']}, std {b['std']:.3f})",
+              file=stream)
+    return (f"Stokes oracle, mean $\\pm$ 2 se over {n}+ layouts", [b["c_placed"] for b in pts],
+            [b["mu_rel"] for b in pts], [b["stderr"] for b in pts])
 
 
 def _cost(results) -> tuple:
