@@ -261,7 +261,7 @@ def _operators(g: Grid):
     return C, Gc, Gn, Wn.ravel(), n_u, n_v
 
 
-def _fractions(lay: Layout, xs, ys, hx, hy, sub=SUBSAMPLE):
+def _fractions(lay: Layout, xs, ys, hx, hy, sub=SUBSAMPLE, R=None):
     """Area fraction phi of each ``hx x hy`` square centred on ``(xs[i], ys[j])`` inside a disk, and the
     disk it belongs to (-1 for none; a square cut by two disks is the nearer's).  Squares wholly
     inside or outside are classified by their corners; cut ones are sub-sampled ``sub x sub``."""
@@ -270,7 +270,7 @@ def _fractions(lay: Layout, xs, ys, hx, hy, sub=SUBSAMPLE):
     owner = np.full((ny_, nx_), -1)
     if not len(lay.centres):
         return phi, owner
-    R, L = lay.radius, lay.length
+    R, L = (lay.radius if R is None else R), lay.length
     x0, y0 = xs[0], ys[0]
     ri, rj = int(math.ceil(R / hx)) + 2, int(math.ceil(R / hy)) + 2
     di, dj = np.meshgrid(np.arange(-ri, ri + 1), np.arange(-rj, rj + 1))
@@ -321,7 +321,8 @@ class Flow:
 
 
 def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: str = "harmonic",
-          viscosity_ratio: float = VISCOSITY_RATIO) -> Flow:
+          viscosity_ratio: float = VISCOSITY_RATIO, bond_gap: float | None = None,
+          radius_offset: float = 0.0) -> Flow:
     """Solve steady Stokes flow of ``lay`` on ``grid`` (a :class:`Grid`, or cells per disk radius).
 
     mu_f = rho_f = g = 1.  The stream function on the nodes inside a disk is its rigid motion (see
@@ -329,9 +330,19 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
     torque-free), ``fixed`` ones are held at rest (the body force then acts on the fluid only).
     ``averaging``: the viscosity of a cell cut by a disk boundary, ``"harmonic"`` or ``"arithmetic"``
     of ``mu_f`` and ``viscosity_ratio mu_f`` by its area fraction.
+
+    Two experiments on what a particle method's disks are (not the paper's problem; both off by
+    default): ``bond_gap``, disks whose surfaces are closer than it move as one rigid body
+    (:func:`clusters`: a gap no fluid can enter); ``radius_offset`` delta, the disks' hydrodynamic
+    radius is R + delta (their mass stays that of radius R), which needs ``bond_gap >= 2 delta``
+    where grown disks overlap.
     """
     if averaging not in AVERAGINGS:
         raise SceneError("averaging", averaging, " or ".join(AVERAGINGS))
+    Rh = lay.radius + float(radius_offset)
+    if not (math.isfinite(Rh) and 0 < Rh < 0.5 * lay.width):
+        raise SceneError("radius_offset", radius_offset, f"a hydrodynamic radius R + delta in (0, w/2)")
+    labels = clusters(lay, bond_gap, radius_offset)
     g = grid if isinstance(grid, Grid) else grid_for(lay, grid)
     if g.unknowns > MAX_UNKNOWNS:
         raise SceneError("cells", f"{g.nx} x {g.ny}", f"at most {MAX_UNKNOWNS} unknowns (about 3 GB): fewer cells "
@@ -340,9 +351,9 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
     hx, hy, nx, ny = g.hx, g.hy, g.nx, g.ny
     xn, yn = np.arange(nx) * hx, np.arange(ny + 1) * hy          # nodes
     xc, yc = xn + 0.5 * hx, yn[:-1] + 0.5 * hy                   # centres (also u's y, v's x)
-    phi_c, _ = _fractions(lay, xc, yc, hx, hy)
-    phi_n, _ = _fractions(lay, xn, yn, hx, hy)
-    phi_u, _ = _fractions(lay, xn, yc, hx, hy)
+    phi_c, _ = _fractions(lay, xc, yc, hx, hy, R=Rh)
+    phi_n, _ = _fractions(lay, xn, yn, hx, hy, R=Rh)
+    phi_u, _ = _fractions(lay, xn, yc, hx, hy)                     # the mass: radius R
     m = float(viscosity_ratio)
     mean = {"arithmetic": lambda p: (1 - p) + m * p, "harmonic": lambda p: 1.0 / ((1 - p) + p / m)}[averaging]
     mu_c, mu_n = mean(phi_c.ravel()), mean(phi_n.ravel())
@@ -350,7 +361,7 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
     rho_u = 1.0 - phi_u.ravel() if fixed else 1.0 + (r - 1.0) * phi_u.ravel()   # held disks: no body force
     area = hx * hy
     K = Gc.T @ sp.diags(4.0 * mu_c * area) @ Gc + Gn.T @ sp.diags(4.0 * mu_n * Wn) @ Gn
-    T = _rigid_map(lay, g, fixed)
+    T, off = _rigid_map(lay, g, fixed, Rh, labels)
     CT = (C @ T).tocsr()
     A = (CT.T @ K @ CT).tocsc()
     b = CT.T @ np.r_[rho_u * area, np.zeros(n_v)]                 # f = rho g on the u-faces
@@ -362,40 +373,73 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
     v_av = float(rho_u @ vel[:n_u] * area / mass)
     f_p = mass / (lay.length * lay.width)                         # rho_s g (33), discrete
     n_d = len(lay.centres)
+    n_b = int(labels.max()) + 1 if n_d else 0
     if fixed:
         U, omega = np.zeros((n_d, 2)), np.zeros(n_d)
     else:
-        rig = z[len(z) - 4 * n_d:].reshape(n_d, 4) if n_d else np.zeros((0, 4))
-        U, omega = rig[:, 1:3].copy(), rig[:, 3].copy()
+        rig = z[len(z) - 4 * n_b:].reshape(n_b, 4)[labels] if n_d else np.zeros((0, 4))
+        omega = rig[:, 3].copy()                                   # each disk: its body's motion at its centre
+        U = np.column_stack([rig[:, 1] - omega * off[:, 1], rig[:, 2] + omega * off[:, 0]])
     q = float((T @ z)[nx * (ny - 1)])
     return Flow(grid=g, q=q, v_av=v_av, mu_eff=f_p * lay.width ** 2 / (12.0 * v_av), f_p=f_p,
                 U=U, omega=omega, u=u, v=v, averaging=averaging, fixed=fixed)
 
 
-def _rigid_map(lay: Layout, g: Grid, fixed: bool):
-    """The matrix T from the reduced unknowns to the stream function's (interior nodes, then Q).
+def clusters(lay: Layout, bond_gap: float | None = None, radius_offset: float = 0.0) -> np.ndarray:
+    """Rigid-body label of each disk: each its own (``bond_gap`` None), or the connected groups of
+    disks whose surfaces are closer than ``bond_gap`` (minimum image in x)."""
+    n = len(lay.centres)
+    if bond_gap is None:
+        if radius_offset > 0 and _overlap(lay.centres, lay.radius + radius_offset, lay.length) is not None:
+            raise SceneError("radius_offset", radius_offset, "with bond_gap >= 2 delta: grown disks overlap")
+        return np.arange(n)
+    gap = float(bond_gap)
+    if not math.isfinite(gap) or gap < max(0.0, 2 * radius_offset):
+        raise SceneError("bond_gap", bond_gap, f"a gap >= max(0, 2 delta) = {max(0.0, 2 * radius_offset):.6g}")
+    if n < 2:
+        return np.arange(n)
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    c = lay.centres
+    tree = cKDTree(np.column_stack([c[:, 0] % lay.length, c[:, 1] - c[:, 1].min()]),
+                   boxsize=[lay.length, float(np.ptp(c[:, 1])) + 4 * lay.radius + gap + 1.0])
+    p = tree.query_pairs(2 * lay.radius + gap, output_type="ndarray")
+    g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n)) if len(p) else sp.csr_matrix((n, n))
+    return connected_components(g, directed=False)[1]
 
-    An interior node closer than R to a disk centre carries the disk's rigid motion: with
-    ``u = U - Omega (y - y_c)``, ``v = V + Omega (x - x_c)`` (u = dpsi/dy, v = -dpsi/dx),
-    ``psi = psi_0 + U (y - y_c) - V (x - x_c) - Omega ((x - x_c)^2 + (y - y_c)^2) / 2``: four unknowns
-    per disk (psi_0, U, V, Omega), only psi_0 for a held disk.  The discrete velocities and strain
-    rates of a quadratic psi are exact, so a cell or node whose stencil lies in one disk has no
+
+def _rigid_map(lay: Layout, g: Grid, fixed: bool, R: float, labels: np.ndarray):
+    """The matrix T from the reduced unknowns to the stream function's (interior nodes, then Q), and
+    each disk's offset from its body's reference point (the centre of the body's first disk).
+
+    An interior node closer than R to a disk centre carries the rigid motion of the disk's body:
+    with ``u = U - Omega (y - y_r)``, ``v = V + Omega (x - x_r)`` (u = dpsi/dy, v = -dpsi/dx),
+    ``psi = psi_0 + U (y - y_r) - V (x - x_r) - Omega ((x - x_r)^2 + (y - y_r)^2) / 2``: four unknowns
+    per body (psi_0, U, V, Omega), only psi_0 for a held one.  The discrete velocities and strain
+    rates of a quadratic psi are exact, so a cell or node whose stencil lies in one body has no
     strain: the disk is rigid whatever its viscosity, and the inclusion's viscosity enters only
     through the cut cells (which keeps the system's condition number that of the fluid's).
     The other interior nodes and Q keep their own unknowns; the rigid ones come last."""
     nx, ny, hx, hy = g.nx, g.ny, g.hx, g.hy
     n_in = nx * (ny - 1)
     n_d = len(lay.centres)
+    L = lay.length
     owner = np.full(n_in, -1)
+    off = np.zeros((n_d, 2))
+    n_b = int(labels.max()) + 1 if n_d else 0
     if n_d:
         from scipy.spatial import cKDTree
         jj, ii = np.divmod(np.arange(n_in), nx)
         px, py = ii * hx, (jj + 1) * hy
-        tree = cKDTree(np.column_stack([lay.centres[:, 0] % lay.length, lay.centres[:, 1]]),
-                       boxsize=[lay.length, lay.width + 4 * lay.radius + 1.0])
-        dist, k = tree.query(np.column_stack([px, py]), k=1, distance_upper_bound=lay.radius)
-        inside = dist < lay.radius
+        tree = cKDTree(np.column_stack([lay.centres[:, 0] % L, lay.centres[:, 1]]),
+                       boxsize=[L, lay.width + 4 * R + 1.0])
+        dist, k = tree.query(np.column_stack([px, py]), k=1, distance_upper_bound=R)
+        inside = dist < R
         owner[inside] = k[inside]
+        first = np.full(n_b, n_d)
+        np.minimum.at(first, labels, np.arange(n_d))
+        off = lay.centres - lay.centres[first[labels]]
+        off[:, 0] -= L * np.rint(off[:, 0] / L)
     free = np.flatnonzero(owner < 0)
     n_free = len(free) + 1                                        # the free nodes and Q
     rows = [free, np.array([n_in])]
@@ -407,20 +451,21 @@ def _rigid_map(lay: Layout, g: Grid, fixed: bool):
         d = owner[rig]
         jj, ii = np.divmod(rig, nx)
         dx = ii * hx - lay.centres[d, 0]
-        dx -= lay.length * np.rint(dx / lay.length)                # minimum image along the periodic x
-        dy = (jj + 1) * hy - lay.centres[d, 1]
+        dx -= L * np.rint(dx / L)                                  # minimum image along the periodic x
+        dx += off[d, 0]                                            # from the body's reference point
+        dy = (jj + 1) * hy - lay.centres[d, 1] + off[d, 1]
         coef = [np.ones(len(rig))] if fixed else [np.ones(len(rig)), dy, -dx, -0.5 * (dx * dx + dy * dy)]
         for k, cf in enumerate(coef):
             rows.append(rig)
-            cols.append(n_free + per * d + k)
+            cols.append(n_free + per * labels[d] + k)
             vals.append(cf)
-    shape = (n_in + 1, n_free + per * n_d)
-    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=shape)
     # a disk that holds no node (R < h) would leave its columns empty: refuse rather than solve a singular system
-    if n_d and np.bincount(owner[rig], minlength=n_d).min() == 0 if len(rig) else n_d:
+    if n_d and (not len(rig) or np.bincount(owner[rig], minlength=n_d).min() == 0):
         raise SceneError("cells", f"{nx} x {ny}", "a grid with at least one node inside every disk: more cells "
                          "per radius")
-    return T
+    shape = (n_in + 1, n_free + per * n_b)
+    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=shape)
+    return T, off
 
 
 def reference_mu_eff(lay: Layout, grid: Grid) -> float:
@@ -486,13 +531,16 @@ def extrapolate(h, q):
 
 
 def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = False,
-           progress=None) -> OracleResult:
+           progress=None, bond_gap: float | None = None, radius_offset: float = 0.0) -> OracleResult:
     """mu_rel of ``lay`` extrapolated in the mesh: a solve at each level of ``levels`` (cells per
     radius; the harmonic averaging, or the Brinkman drag of ``fixed`` disks), each against the c = 0
     channel on the same cells (:func:`reference_mu_eff`), extrapolated by :func:`extrapolate`.
     ``bracket``: one more solve, the arithmetic averaging on the finest grid (an upper bound).
-    ``progress(k, n, text)`` is called after each solve."""
+    ``progress(k, n, text)`` is called after each solve; ``bond_gap`` and ``radius_offset`` are
+    :func:`solve`'s experiments."""
     t0 = time.process_time()
+    clusters(lay, bond_gap, radius_offset)          # bad experiment options refused before any solve
+    exp = dict(bond_gap=bond_gap, radius_offset=radius_offset)
     levels = sorted(float(k) for k in levels)
     if len(levels) < 3 or min(levels) <= 0:
         raise SceneError("levels", levels, "at least three mesh levels > 0 (cells per disk radius)")
@@ -501,7 +549,7 @@ def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = F
     for k in levels:
         g = grid_for(lay, k)
         mu0 = reference_mu_eff(lay, g)
-        flow = solve(lay, g, fixed=fixed, averaging="harmonic")
+        flow = solve(lay, g, fixed=fixed, averaging="harmonic", **exp)
         rows.append({"cells_per_radius": k, "h": g.hy, "nx": g.nx, "ny": g.ny, "mu_rel": flow.mu_eff / mu0,
                      "flux": flow.q})
         if progress:
@@ -510,7 +558,7 @@ def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = F
     err = abs(value - rows[-1]["mu_rel"])
     upper = float("nan")
     if bracket and not fixed:
-        upper = solve(lay, flow.grid, averaging="arithmetic").mu_eff / mu0
+        upper = solve(lay, flow.grid, averaging="arithmetic", **exp).mu_eff / mu0
         if progress:
             progress(n_solves, n_solves, f"R/h = {levels[-1]:g}, arithmetic: {upper:.5f} (upper bound)")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -21,7 +21,7 @@ from . import sweep as _sweep
 from .scene import SceneError
 from .storage import atomic_write_bytes
 from .analysis import fit_cubic
-from .summary import summary_rows
+from .summary import summary_rows, unfinished
 
 #: Every size of ``refsim reproduce``.  Keys matching :data:`refsim.sweep.RUN_FIELDS`
 #: (rtol, max_time, steps, time, init, dt_factor) are passed to every run; None = method default.
@@ -212,7 +212,7 @@ def fig6(p, out, stream=None, **executor):
     from .theory import einstein, fit34
     stream = stream or sys.stdout
     _main_sweep(p, out, **executor)
-    rows = summary_rows(_sweep.results(Path(out) / "sweep"))
+    rows = summary_rows(_sweep.results(Path(out) / "sweep"), include_unfinished=p.get("include_unfinished", False))
     K = p["seeds"]
     panels_series, table = [], []
     print(f"figure 6: mu_s(c)/mu_s(0), mean +- std over {K} seeds, N = {p['particles']}", file=stream)
@@ -343,14 +343,20 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
             if not done:
                 continue
             ra = float(done[0][1].scene["radius_ratio"]) * round(math.sqrt(n))
-            for row in summary_rows(items):
+            for row in summary_rows(items, include_unfinished=p.get("include_unfinished", False)):
+                if row["unfinished"]:
+                    print(f"{_name(m)} N = {n}, c = {row['concentration']:g}: {row['unfinished']} run(s) reached "
+                          f"max_time, {'kept' if p.get('include_unfinished') else 'left out (--include-unfinished keeps them)'}",
+                          file=stream)
                 if row["runs"]:
-                    row["start"] = _starts([kw for kw, r in done if kw["concentration"] == row["concentration"]])
-                    runs = [r for kw, r in done if kw["concentration"] == row["concentration"]]
-                    row["wall_hours"], row["cpu_hours"] = _cost(runs)
+                    used = [(kw, r) for kw, r in done if p.get("include_unfinished") or not unfinished(r)]
+                    row["start"] = _starts([kw for kw, r in used if kw["concentration"] == row["concentration"]])
+                    runs = [r for kw, r in used if kw["concentration"] == row["concentration"]]
+                    row["wall_hours"], row["cpu_hours"] = _cost(      # the cost of every run, kept or not
+                        [r for kw, r in done if kw["concentration"] == row["concentration"]])
                     if row["runs"] == 1 and row["concentration"] > 0:       # no seed scatter to use
                         row["mu_rel_err"] = _run_error(row["mu_rel"], runs,
-                                                       [r for kw, r in done if kw["concentration"] == 0.0])
+                                                       [r for kw, r in used if kw["concentration"] == 0.0])
                     points.append((m, n, ra, row))
     table, panels = [], []
     print("figure 7 (resolution): mu_s(c)/mu_s(0) against R/a, mean +- std over seeds (se: of the mean)",
@@ -634,16 +640,19 @@ FIGURE_FUNCS = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "snapsho
                 "rheology": rheology}
 
 
-def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, existing=False):
+def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, existing=False,
+              include_unfinished=False):
     """Make ``figure`` (one of :data:`FIGURES` or "all") with ``PRESETS[preset]`` into ``out``.
 
     The ``resolution`` preset makes figure 7 only (:func:`fig7_resolution`); ``existing`` draws
-    it from the finished runs without running anything (a study committed under ``studies/``)."""
+    it from the finished runs without running anything (a study committed under ``studies/``).
+    ``include_unfinished``: keep runs that reached their time cap in the means of figures 6 and 7
+    (:func:`refsim.summary.summary_rows`; by default they are left out and counted)."""
     if figure not in FIGURES + ("all",):
         raise SceneError("figure", figure, f"one of {', '.join(FIGURES)}, all")
     if preset not in PRESETS:
         raise SceneError("preset", preset, f"one of {', '.join(PRESETS)}")
-    p = PRESETS[preset]
+    p = dict(PRESETS[preset], include_unfinished=bool(include_unfinished))
     if "resolution_particles" in p and figure != "fig7":
         raise SceneError("figure", figure, "fig7 (the resolution preset is a study of figure 7)")
     if existing and "resolution_particles" not in p:

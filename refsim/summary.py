@@ -5,7 +5,14 @@ Relative viscosity (figure 6): for one run ``mu_rel = mu_eff(c, seed) / <mu_eff(
 reference being the mean over seeds at c = 0 of the same method, N and body force.  ``mu_rel`` and
 ``mu_rel_std`` are the mean and sample standard deviation over seeds, the paper's error bars;
 ``mu_rel_err`` is the standard error of that mean including the uncertainty of the c = 0 reference
-(0 at c = 0, where the ratio is 1 by definition).
+(0 at c = 0, where the ratio is 1 by definition).  Every error is across seeds (independent disk
+layouts), never across the correlated samples of one run; ``runs`` is the n of each mean.
+
+A run that stopped at its time cap before the asked accuracy (``stopped_because`` "reached
+max_time ...") is *unfinished*: its mean may still hold the start-up transient or a slow
+rearrangement.  By default it is left out of every mean and counted in ``unfinished``;
+``include_unfinished=True`` (the CLI's ``--include-unfinished``) keeps it, and ``unfinished`` then
+counts the ones kept.
 """
 from __future__ import annotations
 
@@ -21,7 +28,7 @@ from . import theory
 from .analysis import fit_cubic, fit_power_law, interval_over_seeds, mean_std_over_seeds
 from .storage import atomic_write_bytes
 
-COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "mu_rel", "mu_rel_std",
+COLUMNS = ("method", "concentration", "n_particles", "body_force", "runs", "unfinished", "mu_rel", "mu_rel_std",
            "mu_rel_err", "mu_eff", "mu_eff_std", "v_av", "v_av_std", "parabola_deviation",
            "c_placed", "channel_width", "f_p", "peclet", "reynolds")
 
@@ -33,10 +40,22 @@ def _stats(x):
     return float(x.mean()), (float(x.std(ddof=1)) if x.size > 1 else float("nan"))
 
 
-def summary_rows(items, with_body_force=False) -> list:
-    """Summary rows (see the module docstring) from ``[(scene_kwargs, Result or None)]``."""
+def unfinished(res) -> bool:
+    """Whether a run stopped at its time cap before the asked accuracy (see the module docstring)."""
+    return res is not None and str(getattr(res, "stopped_because", "")).startswith("reached max_time")
+
+
+def summary_rows(items, with_body_force=False, include_unfinished=False) -> list:
+    """Summary rows (see the module docstring) from ``[(scene_kwargs, Result or None)]``; unfinished
+    runs left out unless ``include_unfinished``."""
     groups: dict = {}
+    n_unfinished: dict = {}
     for kw, res in items:
+        if unfinished(res):
+            key = (kw["method"], kw["n_particles"], kw["body_force"], kw["concentration"])
+            n_unfinished[key] = n_unfinished.get(key, 0) + 1
+            if not include_unfinished:
+                res = None
         groups.setdefault((kw["method"], kw["n_particles"], kw["body_force"]), {}) \
               .setdefault(kw["concentration"], []).append(res)
     rows = []
@@ -57,7 +76,7 @@ def summary_rows(items, with_body_force=False) -> list:
             sem = mu_std / math.sqrt(len(mu)) if len(mu) else float("nan")
             err = 0.0 if c == 0.0 else rel * math.hypot(sem / mu_mean, ref_sem / ref)
             row = {"method": m, "concentration": c, "n_particles": n, "body_force": g, "runs": len(runs),
-                   "mu_rel": rel, "mu_rel_std": rel_std, "mu_rel_err": err, "mu_eff": mu_mean,
+                   "unfinished": n_unfinished.get((m, n, g, c), 0), "mu_rel": rel, "mu_rel_std": rel_std, "mu_rel_err": err, "mu_eff": mu_mean,
                    "mu_eff_std": mu_std}
             row["v_av"], row["v_av_std"] = _stats([r.v_av for r in runs])
             row["parabola_deviation"] = _stats([r.parabola_deviation for r in runs])[0]
@@ -106,14 +125,19 @@ def write_csv(path, rows) -> None:
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
-def print_summary(rows, stream=None) -> None:
+def print_summary(rows, stream=None, include_unfinished=False) -> None:
     stream = stream or sys.stdout
+    print("mu_rel: mean and std over the n = runs seeds; err: standard error of that mean across seeds, "
+          "the c = 0 reference's included", file=stream)
     print(f"{'method':<9}{'c':>6}{'N':>8}{'runs':>5}{'mu_rel':>10}{'std':>9}{'err':>9}{'mu_eff':>11}"
           f"{'v_av':>11}", file=stream)
     for r in rows:
         g = f"  g = {r['body_force']:g}" if r.get("body_force") is not None else ""
+        u = r.get("unfinished", 0)
+        flag = (f"  ({u} unfinished {'kept' if include_unfinished else 'left out'})" if u else "")
         print(f"{r['method']:<9}{r['concentration']:>6.3g}{r['n_particles']:>8}{r['runs']:>5}{r['mu_rel']:>10.4f}"
-              f"{r['mu_rel_std']:>9.4f}{r['mu_rel_err']:>9.4f}{r['mu_eff']:>11.5g}{r['v_av']:>11.5g}{g}", file=stream)
+              f"{r['mu_rel_std']:>9.4f}{r['mu_rel_err']:>9.4f}{r['mu_eff']:>11.5g}{r['v_av']:>11.5g}{g}{flag}",
+              file=stream)
 
 
 def fits(spec: dict, rows: list, items=None, confidence: float = 0.95) -> dict:

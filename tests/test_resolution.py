@@ -174,3 +174,25 @@ def test_resolution_preset_is_only_fig7_and_existing_only_with_it(tmp_path, caps
     assert main(["reproduce", "fig6", "--resolution", "--out", str(tmp_path)]) == 2
     assert main(["reproduce", "fig6", "--existing", "--out", str(tmp_path)]) == 2
     assert not any(tmp_path.iterdir())
+
+
+def test_unfinished_runs_are_left_out_of_the_means_and_counted():
+    """A run that reached its time cap (``stopped_because`` "reached max_time ...") is left out of
+    the mean over seeds by default and counted in ``unfinished``; ``include_unfinished`` keeps it."""
+    from types import SimpleNamespace
+    from refsim.summary import summary_rows
+
+    def res(mu, done=True):
+        return SimpleNamespace(mu_eff=mu, v_av=1.0, parabola_deviation=0.0, concentration=0.3, channel_width=60.0,
+                               f_p=2e-4, density=1.0, scene={"radius_ratio": 0.05}, parameters={},
+                               stopped_because="steady state" if done else "reached max_time before the asked accuracy")
+
+    def kw(c, seed):
+        return {"method": "sph", "concentration": c, "n_particles": 1600, "body_force": None, "seed": seed}
+
+    items = [(kw(0.0, s), res(1.0)) for s in range(3)] + [(kw(0.3, 0), res(2.0)), (kw(0.3, 1), res(2.2)),
+                                                          (kw(0.3, 2), res(9.0, done=False))]
+    row = [r for r in summary_rows(items) if r["concentration"] == 0.3][0]
+    assert row["runs"] == 2 and row["unfinished"] == 1 and row["mu_rel"] == pytest.approx(2.1)
+    row = [r for r in summary_rows(items, include_unfinished=True) if r["concentration"] == 0.3][0]
+    assert row["runs"] == 3 and row["unfinished"] == 1 and row["mu_rel"] == pytest.approx(13.2 / 3)

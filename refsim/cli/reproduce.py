@@ -25,6 +25,8 @@ def add_parser(sub) -> None:
     g.add_argument("--workers", metavar="P", help="local worker processes (default: number of CPUs)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="address of a Dask scheduler")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--include-unfinished", action="store_true", dest="include_unfinished",
+                   help="keep runs that reached their time cap in the means (default: left out and counted)")
     p.set_defaults(func=cmd_reproduce, preset="quick")
 
 
@@ -33,7 +35,8 @@ def cmd_reproduce(a) -> int:
     from ..storage import writable_folder
     writable_folder(a.out, "--out")     # a file or an unwritable folder: refused before the work
     try:
-        reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler, existing=a.existing)
+        reproduce(a.figure, a.preset, a.out, workers=workers, scheduler=a.scheduler, existing=a.existing,
+                  include_unfinished=a.include_unfinished)
     except SweepError as exc:
         print(f"refsim: error: {exc}", file=sys.stderr)
         return 3
