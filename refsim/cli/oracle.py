@@ -29,6 +29,11 @@ def add_parser(sub) -> None:
                    "at least three)")
     o.add_argument("--bracket", action="store_true", help="also the arithmetic averaging on the finest grid, "
                    "an upper bound (one more solve)")
+    o.add_argument("--bond-gap", type=float, dest="bond_gap", metavar="G",
+                   help="experiment: disks whose surfaces are closer than G move as one rigid body")
+    o.add_argument("--radius-offset", type=float, dest="radius_offset", metavar="DELTA", default=0.0,
+                   help="experiment: hydrodynamic radius R + DELTA (mass still that of R; needs --bond-gap >= 2 DELTA "
+                        "where grown disks overlap)")
     o.add_argument("--json", metavar="OUT.json", dest="json_out", help="write the result (mu_rel, error, the "
                    "levels, the flux, the layout, each disk's U and Omega)")
     o.add_argument("--fields", action="store_true", help="with --json: also the finest grid's velocity field "
@@ -85,7 +90,9 @@ def cmd_oracle(a) -> int:
         if not a.quiet:
             print(f"  solve {k}/{n}: {text}", file=sys.stderr, flush=True)
 
-    res = oracle.mu_rel(lay, levels=levels, fixed=a.fixed, bracket=a.bracket, progress=progress)
+    oracle.clusters(lay, a.bond_gap, a.radius_offset)       # bad experiment options: refused before any solve
+    res = oracle.mu_rel(lay, levels=levels, fixed=a.fixed, bracket=a.bracket, progress=progress,
+                        bond_gap=a.bond_gap, radius_offset=a.radius_offset)
     print(f"mu_rel = {res.mu_rel:.4f} +- {res.error:.4f} ({100 * res.error / res.mu_rel:.2f} %: extrapolated in h "
           f"from the finest level's {res.levels[-1]['mu_rel']:.4f}, a lower bound; fit scatter {res.scatter:.1e})")
     if math.isfinite(res.upper):

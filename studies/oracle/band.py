@@ -19,6 +19,12 @@ CONCENTRATIONS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
 LEVELS = oracle.QUICK_LEVELS
 
 
+def levels(c):
+    """Coarser levels where the mesh error is small anyway (c <= 0.15: below 1e-3 of mu_rel; they
+    cost most there, having the most fluid nodes)."""
+    return (8, 10, 12, 16) if c <= 0.15 else LEVELS
+
+
 def main(n_layouts=30):
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
     for seed in range(n_layouts):
@@ -28,9 +34,9 @@ def main(n_layouts=30):
                 continue
             t = time.process_time()
             lay = oracle.fresh_layout(c, seed)
-            r = oracle.mu_rel(lay, levels=LEVELS)
+            r = oracle.mu_rel(lay, levels=levels(c))
             d = {"concentration": c, "c_placed": lay.concentration, "seed": seed, "n_disks": len(lay.centres),
-                 "mu_rel": r.mu_rel, "error": r.error, "finest": r.levels[-1]["mu_rel"], "levels": list(LEVELS),
+                 "mu_rel": r.mu_rel, "error": r.error, "finest": r.levels[-1]["mu_rel"], "levels": list(levels(c)),
                  "cpu_seconds": time.process_time() - t, "commit": commit}
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(d))
@@ -54,7 +60,7 @@ def aggregate():
                     "cpu_seconds": float(sum(r["cpu_seconds"] for r in rs))})
     doc = {"what": "mu_rel of fresh layouts of refsim's generator in steady Stokes flow (refsim oracle)",
            "geometry": "R = w/20, L = w = 60, R/a = 10 (gaps a/2), rho_p = 2 rho_f, free disks",
-           "levels": list(LEVELS), "error": "stderr: the standard deviation across layouts / sqrt(n); "
+           "levels": {f"{c:g}": list(levels(c)) for c in CONCENTRATIONS}, "error": "stderr: the standard deviation across layouts / sqrt(n); "
            "mesh_error: the mean extrapolation correction of one layout",
            "command": "python studies/oracle/band.py", "points": pts}
     out = HERE.parent.parent / "refsim" / "data" / "oracle_band.json"
