@@ -75,6 +75,10 @@ class Layout:
     width: float
     length: float
     density_ratio: float = 2.0
+    #: a run's layout may hold disks that overlap (a particle method's disks can press into each other
+    #: by a fraction of a member spacing); they are solved as one rigid body (:func:`clusters`).  A
+    #: layout a user writes is refused instead.
+    overlaps_allowed: bool = False
 
     def __post_init__(self):
         c = np.asarray(self.centres, float).reshape(-1, 2)
@@ -90,13 +94,13 @@ class Layout:
         """The layout reflected about the mid-plane y = w/2."""
         c = self.centres.copy()
         c[:, 1] = self.width - c[:, 1]
-        return Layout(c, self.radius, self.width, self.length, self.density_ratio)
+        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed)
 
     def shifted(self, dx: float) -> "Layout":
         """The layout moved by dx along the periodic x."""
         c = self.centres.copy()
         c[:, 0] = (c[:, 0] + dx) % self.length
-        return Layout(c, self.radius, self.width, self.length, self.density_ratio)
+        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed)
 
 
 def _finite_positive(name, v):
@@ -132,7 +136,7 @@ def check_layout(lay: Layout) -> None:
         k = int(bad[0])
         raise SceneError("layout", f"disk {k} at y = {c[k, 1]:.6g}",
                          f"centres at least R = {R:.6g} from both walls (R <= y <= w - R = {w - R:.6g})")
-    pair = _overlap(c, R, L)
+    pair = None if lay.overlaps_allowed else _overlap(c, R, L)
     if pair is not None:
         i, j = pair
         raise SceneError("layout", f"disks {i} and {j} overlap", f"centres at least 2R = {2 * R:.6g} apart "
@@ -334,8 +338,7 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
     Two experiments on what a particle method's disks are (not the paper's problem; both off by
     default): ``bond_gap``, disks whose surfaces are closer than it move as one rigid body
     (:func:`clusters`: a gap no fluid can enter); ``radius_offset`` delta, the disks' hydrodynamic
-    radius is R + delta (their mass stays that of radius R), which needs ``bond_gap >= 2 delta``
-    where grown disks overlap.
+    radius is R + delta (their mass stays that of radius R; grown disks that overlap are one body).
     """
     if averaging not in AVERAGINGS:
         raise SceneError("averaging", averaging, " or ".join(AVERAGINGS))
@@ -386,25 +389,29 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
 
 
 def clusters(lay: Layout, bond_gap: float | None = None, radius_offset: float = 0.0) -> np.ndarray:
-    """Rigid-body label of each disk: each its own (``bond_gap`` None), or the connected groups of
-    disks whose surfaces are closer than ``bond_gap`` (minimum image in x)."""
+    """Rigid-body label of each disk: disks that overlap (at radius R + ``radius_offset``) are one
+    body, and with ``bond_gap`` so are disks whose surfaces are closer than it (connected groups,
+    minimum image in x); every other disk is its own body."""
     n = len(lay.centres)
-    if bond_gap is None:
-        if radius_offset > 0 and _overlap(lay.centres, lay.radius + radius_offset, lay.length) is not None:
-            raise SceneError("radius_offset", radius_offset, "with bond_gap >= 2 delta: grown disks overlap")
-        return np.arange(n)
-    gap = float(bond_gap)
-    if not math.isfinite(gap) or gap < max(0.0, 2 * radius_offset):
-        raise SceneError("bond_gap", bond_gap, f"a gap >= max(0, 2 delta) = {max(0.0, 2 * radius_offset):.6g}")
+    if bond_gap is not None:
+        gap = float(bond_gap)
+        if not math.isfinite(gap) or gap < 0:
+            raise SceneError("bond_gap", bond_gap, "a gap >= 0 between disk surfaces")
+    delta = float(radius_offset)
+    if not (math.isfinite(delta) and 0 < lay.radius + delta < 0.5 * lay.width):
+        raise SceneError("radius_offset", radius_offset, "a hydrodynamic radius R + delta in (0, w/2)")
+    reach = max(2 * (lay.radius + delta), 2 * lay.radius + (0.0 if bond_gap is None else float(bond_gap)))
     if n < 2:
         return np.arange(n)
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
     c = lay.centres
     tree = cKDTree(np.column_stack([c[:, 0] % lay.length, c[:, 1] - c[:, 1].min()]),
-                   boxsize=[lay.length, float(np.ptp(c[:, 1])) + 4 * lay.radius + gap + 1.0])
-    p = tree.query_pairs(2 * lay.radius + gap, output_type="ndarray")
-    g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n)) if len(p) else sp.csr_matrix((n, n))
+                   boxsize=[lay.length, float(np.ptp(c[:, 1])) + 2 * reach + 1.0])
+    p = tree.query_pairs(reach * (1 - 1e-12), output_type="ndarray")
+    if not len(p):
+        return np.arange(n)
+    g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n))
     return connected_components(g, directed=False)[1]
 
 
@@ -643,4 +650,4 @@ def layout_from_run(run_dir, at: float | None = None) -> Layout:
     c = np.asarray(bodies.pos, float).copy()
     c[:, 0] %= sim.box.lx
     return Layout(c, radius=float(bodies.radius[0]), width=float(sim.info.channel_width),
-                  length=float(sim.box.lx), density_ratio=float(sc.density_ratio))
+                  length=float(sim.box.lx), density_ratio=float(sc.density_ratio), overlaps_allowed=True)

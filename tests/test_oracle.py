@@ -152,7 +152,7 @@ def test_a_million_disks_refused_before_the_work(tmp_path, capsys):
     (["--width", "60", "--radius", "3", "--levels", "16,40,64,64"], "three different"),
     (["--width", "60", "--radius", "3", "--at", "5"], "--at"),
     (["--width", "60", "--radius", "3", "--bond-gap", "-1"], "bond_gap"),
-    (["--width", "60", "--radius", "3", "--radius-offset", "0.2", "--bond-gap", "0.1"], "bond_gap"),
+    (["--width", "60", "--radius", "3", "--radius-offset", "-4"], "radius_offset"),
 ])
 def test_bad_options_exit_2(tmp_path, capsys, args, words):
     p = tmp_path / "ok.csv"
@@ -194,8 +194,9 @@ def test_run_folder_layout(tmp_path):
 
 def test_bonded_pair_and_grown_radius():
     """The mechanism experiments: two disks bonded into one rigid body dissipate more than the free
-    pair (their relative motion is gone), and a larger hydrodynamic radius raises mu_rel; a grown
-    radius that makes disks overlap needs them bonded."""
+    pair (their relative motion is gone), and a larger hydrodynamic radius raises mu_rel; grown disks
+    that overlap are one body; a user's layout of overlapping disks is refused, a run's is solved
+    with them bonded."""
     lay = oracle.Layout([[20.0, 20.0], [26.2, 20.0]], R, W, W, density_ratio=1.0)     # gap 0.2
     g = oracle.grid_for(lay, 6)
     free = oracle.solve(lay, g).mu_eff
@@ -203,5 +204,10 @@ def test_bonded_pair_and_grown_radius():
     assert bonded.mu_eff > free
     assert abs(bonded.omega[0] - bonded.omega[1]) < 1e-9 * abs(bonded.omega[0])        # one body: one spin
     assert oracle.solve(lay, g, bond_gap=0.4, radius_offset=0.2).mu_eff > bonded.mu_eff
-    with pytest.raises(SceneError, match="radius_offset"):
-        oracle.solve(lay, g, radius_offset=0.2)
+    assert oracle.solve(lay, g, radius_offset=0.2).mu_eff == oracle.solve(lay, g, bond_gap=0.4,
+                                                                          radius_offset=0.2).mu_eff
+    with pytest.raises(SceneError, match="overlap"):
+        oracle.Layout([[20.0, 20.0], [25.9, 20.0]], R, W, W)
+    run_like = oracle.Layout([[20.0, 20.0], [25.9, 20.0]], R, W, W, density_ratio=1.0, overlaps_allowed=True)
+    assert list(oracle.clusters(run_like)) == [0, 0]
+    assert oracle.solve(run_like, g).mu_eff > free

@@ -32,8 +32,8 @@ def add_parser(sub) -> None:
     o.add_argument("--bond-gap", type=float, dest="bond_gap", metavar="G",
                    help="experiment: disks whose surfaces are closer than G move as one rigid body")
     o.add_argument("--radius-offset", type=float, dest="radius_offset", metavar="DELTA", default=0.0,
-                   help="experiment: hydrodynamic radius R + DELTA (mass still that of R; needs --bond-gap >= 2 DELTA "
-                        "where grown disks overlap)")
+                   help="experiment: hydrodynamic radius R + DELTA (mass still that of R; grown disks that overlap "
+                        "move as one body)")
     o.add_argument("--json", metavar="OUT.json", dest="json_out", help="write the result (mu_rel, error, the "
                    "levels, the flux, the layout, each disk's U and Omega)")
     o.add_argument("--fields", action="store_true", help="with --json: also the finest grid's velocity field "
@@ -75,7 +75,12 @@ def cmd_oracle(a) -> int:
                 raise SceneError(name, getattr(a, name), f"--{name} with --layout only (a run has its own)")
         lay = oracle.layout_from_run(a.run_dir, at=a.at)
         if a.density_ratio is not None:
-            lay = oracle.Layout(lay.centres, lay.radius, lay.width, lay.length, a.density_ratio)
+            from dataclasses import replace
+            lay = replace(lay, density_ratio=a.density_ratio)
+        n_over = len(lay.centres) - int(oracle.clusters(lay).max()) - 1 if len(lay.centres) else 0
+        if n_over:
+            print(f"note: the run's disks overlap in {n_over} place(s) (a particle method's disks can press into "
+                  "each other): each group of overlapping disks moves as one rigid body", file=sys.stderr)
     levels = levels or oracle.LEVELS
     g = oracle.grid_for(lay, max(levels))
     if g.unknowns > oracle.MAX_UNKNOWNS:
