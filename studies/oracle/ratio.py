@@ -27,10 +27,13 @@ def runs():
 
 
 def reference(run_dir, d):
-    """mu_eff of the c = 0 run beside it (same folder, same seed), else the folder's mean, else None."""
-    seed = d["scene"]["seed"]
-    zeros = [json.loads(p.read_text()) for p in run_dir.parent.glob("*/result.json")]
-    zeros = [z for z in zeros if z["scene"]["concentration"] == 0]
+    """mu_eff of the c = 0 run of the same method, N and seed in the study (its own folder first), else
+    the mean of that method's and N's c = 0 runs, else None."""
+    seed, sc = d["scene"]["seed"], d["scene"]
+    here = sorted(run_dir.parent.glob("*/result.json"))
+    zeros = [json.loads(p.read_text()) for p in here + sorted(STUDY.glob("*/runs/*/result.json"))]
+    zeros = [z for z in zeros if z["scene"]["concentration"] == 0 and z["scene"]["method"] == sc["method"]
+             and z["scene"]["n_particles"] == sc["n_particles"]]
     same = [z["mu_eff"] for z in zeros if z["scene"]["seed"] == seed]
     if same:
         return same[0]
