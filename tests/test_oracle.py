@@ -211,3 +211,22 @@ def test_bonded_pair_and_grown_radius():
     run_like = oracle.Layout([[20.0, 20.0], [25.9, 20.0]], R, W, W, density_ratio=1.0, overlaps_allowed=True)
     assert list(oracle.clusters(run_like)) == [0, 0]
     assert oracle.solve(run_like, g).mu_eff > free
+
+
+@pytest.mark.slow
+def test_convergence_on_the_study_layout():
+    """The resolution study's seed-0 layout at R/a = 10, c = 0.3 (38 disks, R = w/20, its t = 0 layout
+    after SPH's equilibration; committed as tests/data/oracle_ra10_c03_s0.csv): the harmonic
+    averaging rises with the mesh (every level below the extrapolation), the six-level fit in h
+    gives 2.1953 with an error (its correction to the finest level) of 0.23 % <= 0.3 %, and the
+    arithmetic averaging on the finest grid lies above it (2.292, the bracket)."""
+    from pathlib import Path
+    p = Path(__file__).parent / "data" / "oracle_ra10_c03_s0.csv"
+    lay = oracle.read_layout_csv(p, width=W, length=W, radius=R)
+    res = oracle.mu_rel(lay, bracket=True)
+    assert len(lay.centres) == 38
+    assert res.mu_rel == pytest.approx(2.1953, abs=2e-3)
+    assert res.error / res.mu_rel <= 3e-3
+    assert all(r["mu_rel"] < res.mu_rel for r in res.levels)
+    assert res.mu_rel < res.upper < 2.30
+    assert res.peak_rss_mb < 3000
