@@ -1,6 +1,6 @@
 """Which hydrodynamic radius R + delta makes Stokes flow of an SPH run's own disks as viscous as the
 run?  For the committed SPH runs at c = 0.3 and R/a = 5 and 10 (studies/resolution), the oracle's
-mu_rel of the run's t = 0 layout with delta / a = 0, 0.25, 0.5, 0.75 (disks whose grown surfaces
+mu_rel of the run's t = 0 layout with delta / a = 0, 0.25, 0.5, 0.75, 1 (disks whose grown surfaces
 touch are bonded, bond_gap = 2 delta) and the delta at which it meets the run's mu_rel (linear
 interpolation).  Resumable (radius.json).
 
@@ -22,7 +22,7 @@ from ratio import reference  # noqa: E402  (the c = 0 reference of a run, as rat
 
 RUNS = sorted((ROOT / "resolution").glob("sph_N10000/runs/sph_c0.3_*")) + \
     sorted((ROOT / "resolution").glob("sph_N40000_warm_s*/runs/sph_c0.3_*"))
-FRACTIONS = (0.0, 0.25, 0.5, 0.75)
+FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def main():
