@@ -79,6 +79,8 @@ class Layout:
     #: by a fraction of a member spacing); they are solved as one rigid body (:func:`clusters`).  A
     #: layout a user writes is refused instead.
     overlaps_allowed: bool = False
+    #: what :func:`layout_from_run` changed to make a run's disks a layout the oracle solves
+    note: str = field(default="", compare=False)
 
     def __post_init__(self):
         c = np.asarray(self.centres, float).reshape(-1, 2)
@@ -94,13 +96,13 @@ class Layout:
         """The layout reflected about the mid-plane y = w/2."""
         c = self.centres.copy()
         c[:, 1] = self.width - c[:, 1]
-        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed)
+        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed, self.note)
 
     def shifted(self, dx: float) -> "Layout":
         """The layout moved by dx along the periodic x."""
         c = self.centres.copy()
         c[:, 0] = (c[:, 0] + dx) % self.length
-        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed)
+        return Layout(c, self.radius, self.width, self.length, self.density_ratio, self.overlaps_allowed, self.note)
 
 
 def _finite_positive(name, v):
@@ -649,5 +651,13 @@ def layout_from_run(run_dir, at: float | None = None) -> Layout:
                       density_ratio=float(sc.density_ratio))
     c = np.asarray(bodies.pos, float).copy()
     c[:, 0] %= sim.box.lx
-    return Layout(c, radius=float(bodies.radius[0]), width=float(sim.info.channel_width),
-                  length=float(sim.box.lx), density_ratio=float(sc.density_ratio), overlaps_allowed=True)
+    R, w = float(bodies.radius[0]), float(sim.info.channel_width)
+    # a particle method's wall particles lie outside the planes of w (12), so a disk can reach past
+    # them by a fraction of a spacing: such a disk is put touching the plane, and the note says so
+    y = np.clip(c[:, 1], R, w - R)
+    moved = np.abs(y - c[:, 1])
+    note = (f"{int((moved > 0).sum())} disk(s) reached past a wall plane (by up to {moved.max():.3g}): moved to touch it"
+            if moved.max() > 0 else "")
+    c[:, 1] = y
+    return Layout(c, radius=R, width=w, length=float(sim.box.lx), density_ratio=float(sc.density_ratio),
+                  overlaps_allowed=True, note=note)

@@ -77,6 +77,8 @@ def cmd_oracle(a) -> int:
         if a.density_ratio is not None:
             from dataclasses import replace
             lay = replace(lay, density_ratio=a.density_ratio)
+        if lay.note:
+            print(f"note: {lay.note}", file=sys.stderr)
         n_over = len(lay.centres) - int(oracle.clusters(lay).max()) - 1 if len(lay.centres) else 0
         if n_over:
             print(f"note: the run's disks overlap in {n_over} place(s) (a particle method's disks can press into "
