@@ -132,6 +132,10 @@ class SplineForce(ForceModel):
     """
 
     name = "spline"
+    #: has a compiled twin of :meth:`add_forces` (:func:`refsim.compiled.spline_forces`), chosen by
+    #: the instance attribute ``kernel`` (:mod:`refsim.kernels`); the choice is not run state
+    compiled_kernel = True
+    checkpoint_transient = ("kernel",)
 
     def __init__(self, a: float, f: float, cutoff: float,
                  kinds=((FLUID, FLUID), (FLUID, WALL), (FLUID, PROPPANT), (PROPPANT, WALL))):
@@ -229,6 +233,8 @@ class SplineForce(ForceModel):
         order; the PD trajectories, chaotic, then differ from round-off on, and the slow statistical
         test of mu_rel(0.1) drew a seed pair outside its bound, so PD keeps the bincount order.)"""
         r2, dx, dy = pairs.r2[sel], pairs.dx[sel], pairs.dy[sel]
+        if getattr(self, "kernel", None) == "compiled":
+            return self._add_forces_compiled(state, pairs, sel, r2, dx, dy)
         fx, fy = np.empty(len(r2)), np.empty(len(r2))
         for s in chunks(len(r2)):          # cache-sized blocks (see CHUNK)
             fm = self.magnitude_over_r(r2[s])
@@ -237,6 +243,18 @@ class SplineForce(ForceModel):
         i, j = pairs.i[sel], pairs.j[sel]
         accumulate_component(state.f[:, 0], i, j, fx)
         accumulate_component(state.f[:, 1], i, j, fy)
+        return float(self.potential(pairs.r[sel]).sum()) if self.compute_energy else 0.0
+
+    def _add_forces_compiled(self, state, pairs, sel, r2, dx, dy) -> float:
+        """:meth:`add_forces` by the compiled twin :func:`refsim.compiled.spline_forces` (same
+        operations per pair, same summation order: the same bits)."""
+        from .compiled import spline_forces
+        c = np.ascontiguousarray
+        smooth = self.cutoff > self.b
+        spline_forces(c(pairs.i[sel]), c(pairs.j[sel]), c(dx), c(dy), c(r2), state.f, self.a * self.a,
+                      self.f / self.a, self.b * self.b,
+                      1.0 / (self.cutoff ** 2 - self.b ** 2) if smooth else 0.0,
+                      self.cutoff * self.cutoff, smooth)
         return float(self.potential(pairs.r[sel]).sum()) if self.compute_energy else 0.0
 
 

@@ -68,6 +68,13 @@ class Result:
     #: CPU time of the run loop (``time.process_time``: the process's own, whatever else shares the
     #: machine; ``wall_seconds`` is an upper bound on it); NaN in a result of an older refsim
     cpu_seconds: float = float("nan")
+    #: the pair loops that ran (:mod:`refsim.kernels`): ``"numpy"`` or ``"compiled"``; ``""`` in a
+    #: result of an older refsim (NumPy: the only kernel then)
+    kernel: str = ""
+    #: numba's version when ``kernel = "compiled"``, else ``""``
+    numba_version: str = ""
+    #: threads of the pair loops (the compiled twins are serial: 1); 0 in a result of an older refsim
+    threads: int = 0
 
     def __post_init__(self):
         if not self.stopping_rule and self.stopped_because == "closed form":

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, theory
+from . import analysis, kernels, theory
 from . import checkpoint as _ck
 from .interfaces import InfoError, RunInfo, _number
 from .observers import COMVelocity, ProppantSpread, VelocityProfile
@@ -530,12 +530,18 @@ class Run:
             v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.n_proppant),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
             stopping_rule=self.stopping_rule, transient=self.transient_record(),
-            scene=scene.to_dict(), parameters=dict(info.parameters),
+            scene=scene.to_dict(), parameters=dict(info.parameters), **_kernel_fields(sim),
             snapshots=list(self.profile.snapshots),
             series={"time": t, "com_velocity": v,
                     **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {}),
                     **disks},
         )
+
+
+def _kernel_fields(sim) -> dict:
+    """``kernel``, ``numba_version`` and ``threads`` of the result (:func:`refsim.kernels.record`)."""
+    k = kernels.record(sim)
+    return {"kernel": k["kernel"], "numba_version": k["numba"] or "", "threads": int(k["threads"])}
 
 
 def format_seconds(s: float) -> str:
@@ -557,6 +563,7 @@ def start_run(method, scene) -> Run:
     returned against the runner's contract (:func:`check_info`) before any step."""
     rng = np.random.default_rng(scene.seed)
     sim = build_checked(method, scene, rng)
+    kernels.apply(sim, getattr(scene, "kernel", "auto"))    # NumPy or compiled pair loops (not run state)
     return Run(method, scene, sim)
 
 
@@ -681,6 +688,7 @@ def load_checkpoint(out, method=None, scene=None) -> Run:
     fresh = start_run(method, ck.scene)
     shapes = _fixed_shapes(fresh)
     run = _ck.restore(ck, fresh)
+    kernels.apply(run.sim, ck.scene.kernel)      # the kernel choice is checkpoint_transient
     _check_restored(run, shapes, ck_path)
     return run
 

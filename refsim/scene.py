@@ -27,6 +27,8 @@ INITS = ("poiseuille", "rest", "suspension")
 CARRIERS = ("newtonian", "power-law")
 #: how an until-steady run bounds its start-up transient (:attr:`Scene.transient`)
 TRANSIENTS = ("assumed", "measured")
+#: the pair loops a run uses (:mod:`refsim.kernels`)
+KERNELS = ("numpy", "compiled", "auto")
 #: the start-up transient an until-steady run may leave in its average, relative to ``v_av``, per unit
 #: of ``rtol`` (0.75 % at the default rtol 0.03): so small against the error bar that it cannot matter,
 #: and a loose rtol does not pay for a tight one's wait
@@ -96,6 +98,10 @@ class Scene:
         largest mismatch the scene allows; ``"measured"``, where the decay fitted to the run's own
         centre-of-mass velocity (:func:`refsim.analysis.relaxation_end`) has left at most
         ``rtol / 4`` of ``v_av`` (the method's bound while the series is too short to tell).
+    kernel : {"auto", "numpy", "compiled"}
+        Which pair loops run (:mod:`refsim.kernels`): the NumPy ones (the reference), their compiled
+        twins (numba, the ``fast`` extra; the same numbers to round-off), or ``"auto"`` (default):
+        compiled when numba imports.  ``result.json`` says which ran (``kernel``).
     """
 
     method: str = "pd"
@@ -122,6 +128,7 @@ class Scene:
     behavior_index: float = 1.0
     consistency: float | None = None
     transient: str = "assumed"
+    kernel: str = "auto"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -203,6 +210,11 @@ def validate(scene: Scene, methods=None) -> Scene:
         raise SceneError("dt_factor", s.dt_factor, "give dt or dt_factor, not both")
     if s.transient not in TRANSIENTS:
         raise SceneError("transient", s.transient, f"one of {', '.join(TRANSIENTS)}")
+    if not isinstance(s.kernel, str) or s.kernel not in KERNELS:
+        raise SceneError("kernel", s.kernel, f"one of {', '.join(KERNELS)}")
+    if s.kernel == "compiled":
+        from .kernels import resolve
+        resolve(s.kernel)               # numba missing: a SceneError naming the fast extra, before any work
     if s.init not in INITS:
         raise SceneError("init", s.init, f"one of {', '.join(INITS)}")
     if s.viscosity_model not in ("fit34", "einstein"):

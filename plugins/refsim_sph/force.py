@@ -123,6 +123,10 @@ class SPHForce(ForceModel):
     """
 
     name = "sph"
+    #: has a compiled twin of the pair loops of :meth:`add_forces` (:mod:`refsim_sph.compiled`),
+    #: chosen by the instance attribute ``kernel`` (:mod:`refsim.kernels`); the choice is not run state
+    compiled_kernel = True
+    checkpoint_transient = ("kernel",)
 
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
@@ -408,6 +412,8 @@ class SPHForce(ForceModel):
         energy (20) (the SPH internal energy of the equation of state is not tracked).
         """
         c = self._pair_cache(state, pairs, sel)
+        if getattr(self, "kernel", None) == "compiled" and self._compiled_applies(c):
+            return self._add_forces_compiled(state, pairs, sel, c)
         h = self.h
         r2 = pairs.r2[sel]
         dx_all, dy_all = pairs.dx[sel], pairs.dy[sel]
@@ -514,6 +520,55 @@ class SPHForce(ForceModel):
         state.f[:, 0] += fsum.antisym(fx)
         state.f[:, 1] += fsum.antisym(fy)
         return pe
+
+    @staticmethod
+    def _compiled_applies(c) -> bool:
+        """The compiled twin takes the core term (20) on a prefix of the force pairs, as the NumPy
+        path does for pairs grouped by kind (a list built by hand, in another order, stays NumPy)."""
+        ff = c["ff"]
+        return isinstance(ff, slice) and (ff.start == 0 or ff.start == ff.stop)
+
+    def _add_forces_compiled(self, state, pairs, sel, c) -> float:
+        """:meth:`add_forces` with its two pair loops compiled (:func:`refsim_sph.compiled.density_pass`,
+        :func:`refsim_sph.compiled.force_pass`): the same operations per pair and the same summation
+        order, hence the same bits; the per-particle steps between them are the NumPy ones."""
+        from .compiled import density_pass, force_pass
+        cont = np.ascontiguousarray
+        h = self.h
+        r2 = cont(pairs.r2[sel])
+        dx_all, dy_all = cont(pairs.dx[sel]), cont(pairs.dy[sel])
+        m_pairs, n = len(r2), state.n
+        shear = self.shear_correction
+        w, dwr, G = np.empty(m_pairs), np.empty(m_pairs), np.empty(m_pairs)
+        rho, gsum = np.zeros(n), np.zeros(n if shear else 1)
+        norm = lucy_norm(h)
+        density_pass(cont(c["i"]), cont(c["j"]), r2, dx_all, dy_all, w, dwr, G, rho, gsum, 1.0 / h, norm,
+                     -12.0 * norm / (h * h), self.eps_a2, shear)
+        c["kernel"] = (m_pairs, w, dwr, G)      # for local_rates at these positions (goes with the list)
+        rho *= self.m
+        rho += self.m * lucy_norm(self.h)
+        p = self.pressure(rho)
+        v = self.wall_values(state, c, rho, p, w, dx_all, dy_all)
+        self.rho, self.p = rho, p
+        lam = self.shear_factors(state, c, rho, dx_all, dy_all, G, gsum=gsum) if shear else None
+        q = None
+        if self.power_law is not None:
+            self.mu = self.local_viscosity(state, c, rho, v, dx_all, dy_all, dwr)
+            q = 1.0 / self.mu
+        fs, ff = c["force"], c["ff"]
+        n_core = ff.stop if self.f_core and ff.start == 0 else 0
+        ac = self.a_core if self.f_core else 1.0
+        fx, fy = np.zeros(n), np.zeros(n)
+        dummy = np.zeros(1)
+        e = force_pass(cont(c["fi"]), cont(c["fj"]), cont(c["li"]), cont(c["lj"]), cont(dx_all[fs]),
+                       cont(dy_all[fs]), cont(G[fs]), cont(dwr[fs]), cont(r2[fs]),
+                       cont(v[:, 0]), cont(v[:, 1]), rho, p / (rho * rho),
+                       dummy if lam is None else lam, dummy if q is None else q, lam is not None, q is not None,
+                       -16.0 if q is not None else -16.0 * self.nu, -self.m * self.m,
+                       n_core, self.a_core * self.a_core, -1.0 / (ac * ac), 2.0 * self.f_core / ac, fx, fy)
+        state.f[:, 0] += fx
+        state.f[:, 1] += fy
+        return self.f_core * ac / 4.0 * float(e) if self.f_core else 0.0
 
     def local_rates(self, state, pairs, sel):
         """Viscous damping rate of each fluid particle along x and y (:meth:`ForceModel.local_rates`).

@@ -104,5 +104,9 @@ def add_run_length_arguments(p, what: str = "the run") -> None:
                    help="behaviour index n of a power-law carrier (8)")
     p.add_argument("--consistency", type=float, metavar="M",
                    help="consistency M of a power-law carrier (8) (default: the wall viscosity of the Newtonian one)")
+    from ..scene import KERNELS
+    p.add_argument("--kernel", choices=list(KERNELS),
+                   help="pair loops: numpy (the reference), compiled (numba, the fast extra: same numbers to "
+                        "round-off) or auto (default: compiled when numba imports)")
 
 

@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
 #: the scene fields `refsim run` takes as flags
 RUN_SCENE_FLAGS = ("method", "concentration", "n_particles", "seed", "steps", "time", "until_steady", "rtol",
                    "max_time", "init", "profile_every", "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
-                   "behavior_index", "consistency", "transient")
+                   "behavior_index", "consistency", "transient", "kernel")
 
 
 def cmd_run(a) -> int:

@@ -1,0 +1,76 @@
+"""Compiled twin of the spline pair force (14): plain loops, compiled by numba (the ``fast`` extra).
+
+:meth:`refsim.forces.SplineForce.add_forces` is the specification; :func:`spline_forces` does the
+same per pair, in the same floating-point operations and order, and is chosen by
+``kernel = "compiled"`` (:mod:`refsim.kernels`).  Importing this module imports numba.
+
+Deterministic accumulation: one pass over the pairs in pair order (serial, no threads), the force
+of pair ``k`` added to two per-particle buffers ``A[i_k]`` and ``B[j_k]``, then ``f += A``,
+``f -= B``: exactly what the NumPy path's ``f += np.bincount(i, w)``, ``f -= np.bincount(j, w)``
+computes, so the two kernels give the same bits.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def spline_force_over_r(r2, a2, f_over_a, b2, inv_span, cut2, smooth):
+    """``F(r) / r`` of eq. (14) from ``r^2`` (:meth:`refsim.forces.SplineForce.magnitude_over_r`):
+    with ``u = a^2 / r^2``, ``(f / a) u^4 (u^3 - 1) k(r)`` where
+    ``k = (1 - s^2)^2``, ``s = clip((r^2 - b^2) / (a_cut^2 - b^2), 0, 1)`` (``smooth``: a_cut > b),
+    or the sharp cut ``k = [r^2 < a_cut^2]`` of the purely repulsive contact (a_cut <= b)."""
+    u = a2 / r2
+    u2 = u * u
+    out = u2 * u                 # u^3
+    out -= 1.0
+    u2 *= u2                     # u^4
+    out *= u2
+    if smooth:
+        s = r2 - b2
+        s *= inv_span
+        if s < 0.0:
+            s = 0.0
+        elif s > 1.0:
+            s = 1.0
+        s *= s
+        s = 1.0 - s
+        s *= s                   # k(r) of (14)
+        s *= f_over_a
+        out *= s
+    else:
+        out *= f_over_a * (1.0 if r2 < cut2 else 0.0)
+    return out
+
+
+@numba.njit(cache=True)
+def spline_forces(i, j, dx, dy, r2, f, a2, f_over_a, b2, inv_span, cut2, smooth):
+    """Eq. (14) on the pairs ``(i_k, j_k)``: ``F_ij = (F(r)/r) r_ij`` added to ``f[i]`` and subtracted
+    from ``f[j]`` (Newton's third law by construction), summed in pair order (module docstring)."""
+    n = f.shape[0]
+    ax = np.zeros(n)
+    ay = np.zeros(n)
+    bx = np.zeros(n)
+    by = np.zeros(n)
+    for k in range(len(i)):
+        fm = spline_force_over_r(r2[k], a2, f_over_a, b2, inv_span, cut2, smooth)
+        fx = dx[k] * fm
+        fy = dy[k] * fm
+        ax[i[k]] += fx
+        ay[i[k]] += fy
+        bx[j[k]] += fx
+        by[j[k]] += fy
+    for p in range(n):
+        f[p, 0] += ax[p]
+        f[p, 0] -= bx[p]
+        f[p, 1] += ay[p]
+        f[p, 1] -= by[p]
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) both variants of :func:`spline_forces` on two particles."""
+    i, j = np.zeros(1, np.intp), np.ones(1, np.intp)
+    d = np.ones(1)
+    for smooth in (True, False):
+        spline_forces(i, j, d, d, d, np.zeros((2, 2)), 1.0, 1.0, 1.0, 1.0, 4.0, smooth)

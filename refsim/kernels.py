@@ -1,0 +1,110 @@
+"""Which pair kernel a run uses: the NumPy one (the reference) or its compiled twin.
+
+Every force model is written first in NumPy (:mod:`refsim.forces`, :mod:`refsim_sph.force`): that
+code is the specification, the one the docs teach and every other kernel is tested against.  A
+force model may also carry a compiled twin of its pair loops (plain loops compiled by numba, the
+optional ``fast`` extra: ``pip install -e ".[fast]"``); it says so with the class attribute
+``compiled_kernel = True`` and picks the loop by its instance attribute ``kernel``
+(``"numpy"`` or ``"compiled"``, unset = ``"numpy"``).
+
+The run option ``kernel`` (:attr:`refsim.Scene.kernel`, ``refsim run --kernel``) chooses:
+
+``"numpy"``
+    the NumPy kernels everywhere;
+``"compiled"``
+    the compiled twins where a force model has one (a :class:`refsim.SceneError` before any work
+    when numba does not import);
+``"auto"`` (default)
+    ``"compiled"`` when numba imports, else ``"numpy"``.
+
+The twins sum every pair quantity in pair order, one pair after the other, into one array per
+particle quantity (no threads, no atomics): the same order as the NumPy path's ``np.bincount``
+and sparse incidence products, and the same floating-point operations per pair in the same order,
+so the two kernels agree to the bit on the machines measured (the tests ask 1e-12 relative).
+
+The kernel is a property of the process, not of the run's state: it is chosen when a run is built
+(:func:`apply`, called by :func:`refsim.runner.start_run`) and again when a run is resumed (the
+attribute is ``checkpoint_transient``), and :func:`record` says in ``result.json`` which one ran.
+"""
+from __future__ import annotations
+
+from .scene import KERNELS  # noqa: F401  ("numpy", "compiled", "auto")
+
+_NUMBA = None          # None: not tried; False: not importable; else the module
+
+
+def numba_module():
+    """The numba module, or None when it does not import (tried once per process)."""
+    global _NUMBA
+    if _NUMBA is None:
+        try:
+            import numba
+            _NUMBA = numba
+        except Exception:  # noqa: BLE001 - ImportError, or a numba broken against this NumPy
+            _NUMBA = False
+    return _NUMBA or None
+
+
+def numba_version() -> str | None:
+    nb = numba_module()
+    return None if nb is None else str(nb.__version__)
+
+
+def missing_message() -> str:
+    return 'the compiled kernel needs numba: pip install -e ".[fast]" (or pip install numba), or use kernel = "numpy"'
+
+
+def resolve(kernel: str) -> str:
+    """``"numpy"`` or ``"compiled"`` for the run option ``kernel`` (see the module docstring);
+    raises :class:`refsim.SceneError` for ``"compiled"`` without numba or an unknown name."""
+    from .scene import SceneError
+    if kernel not in KERNELS:
+        raise SceneError("kernel", kernel, f"one of {', '.join(KERNELS)}")
+    if kernel == "numpy":
+        return "numpy"
+    if numba_module() is None:
+        if kernel == "compiled":
+            raise SceneError("kernel", kernel, missing_message())
+        return "numpy"
+    return "compiled"
+
+
+def apply(sim, kernel: str) -> str:
+    """Set the kernel of every force model of ``sim`` that has a compiled twin; return the resolved
+    name (``"numpy"`` or ``"compiled"``)."""
+    used = resolve(kernel)
+    for fm in getattr(sim, "forces", ()):
+        if getattr(type(fm), "compiled_kernel", False):
+            fm.kernel = used
+    return used
+
+
+def uses_compiled(fm) -> bool:
+    """Whether force model ``fm`` runs its compiled twin (``kernel`` unset or None: NumPy)."""
+    return getattr(fm, "kernel", None) == "compiled"
+
+
+def record(sim) -> dict:
+    """What ``result.json`` says of the kernels: ``kernel`` (``"compiled"`` when any force model ran
+    its compiled twin, else ``"numpy"``), ``numba`` (its version, or None) and ``threads`` (threads
+    of the pair loops: the compiled twins are serial, 1)."""
+    compiled = any(uses_compiled(fm) for fm in getattr(sim, "forces", ()))
+    return {"kernel": "compiled" if compiled else "numpy",
+            "numba": numba_version() if compiled else None,
+            "threads": 1}
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's on-disk cache) every compiled twin on a tiny input; returns the
+    seconds it took (the first-call cost ``refsim bench`` reports apart from the step time)."""
+    import time
+    t0 = time.perf_counter()
+    from . import compiled
+    compiled.warm_up()
+    try:
+        from refsim_sph import compiled as sph_compiled
+        sph_compiled.warm_up()
+    except ImportError:                   # the sph plugin is not installed
+        pass
+    return time.perf_counter() - t0
+
