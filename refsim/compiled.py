@@ -1,4 +1,5 @@
-"""Compiled twin of the spline pair force (14): plain loops, compiled by numba (the ``fast`` extra).
+"""Compiled twins of the spline pair force (14) and of the per-step pair geometry: plain loops,
+compiled by numba (the ``fast`` extra).
 
 :meth:`refsim.forces.SplineForce.add_forces` is the specification; :func:`spline_forces` does the
 same per pair, in the same floating-point operations and order, and is chosen by
@@ -7,7 +8,8 @@ same per pair, in the same floating-point operations and order, and is chosen by
 Deterministic accumulation: one pass over the pairs in pair order (serial, no threads), the force
 of pair ``k`` added to two per-particle buffers ``A[i_k]`` and ``B[j_k]``, then ``f += A``,
 ``f -= B``: exactly what the NumPy path's ``f += np.bincount(i, w)``, ``f -= np.bincount(j, w)``
-computes, so the two kernels give the same bits.
+computes, so the two kernels give the same bits.  :func:`pair_geometry` and :func:`wrap_x` are the
+twins of :meth:`refsim.pairs.Pairs.update` (no sums: each pair's separation is its own).
 """
 from __future__ import annotations
 
@@ -68,9 +70,61 @@ def spline_forces(i, j, dx, dy, r2, f, a2, f_over_a, b2, inv_span, cut2, smooth)
         f[p, 1] -= by[p]
 
 
+@numba.njit(cache=True)
+def pair_geometry(x, i, j, dx, dy, r2, lx, inv_lx, image_x, ly, inv_ly, image_y):
+    """Separations ``x_i - x_j`` of every pair and ``r^2`` (:meth:`refsim.pairs.Pairs.update`):
+    ``dx = x_i - x_j``, with the minimum image ``d - rint(d / L) L`` in x when ``image_x`` (every
+    pair may straddle the edge) and in y when ``image_y`` (periodic y); ``r^2 = dx^2 + dy^2``."""
+    for k in range(len(i)):
+        a = i[k]
+        b = j[k]
+        d = x[a, 0] - x[b, 0]
+        if image_x:
+            t = d * inv_lx
+            t = np.rint(t)
+            t *= lx
+            d -= t
+        e = x[a, 1] - x[b, 1]
+        if image_y:
+            t = e * inv_ly
+            t = np.rint(t)
+            t *= ly
+            e -= t
+        dx[k] = d
+        dy[k] = e
+        q = d * d
+        q += e * e
+        r2[k] = q
+
+
+@numba.njit(cache=True)
+def wrap_x(idx, start, stop, dx, dy, r2, lx, inv_lx):
+    """The minimum image in x of the pairs that may straddle the periodic edge (``Pairs.wrap_x``:
+    the pairs ``idx``, or ``start .. stop - 1`` when ``idx`` is empty), and their ``r^2`` again."""
+    n = len(idx) if len(idx) else stop - start
+    for m in range(n):
+        k = idx[m] if len(idx) else start + m
+        d = dx[k]
+        t = d * inv_lx
+        t = np.rint(t)
+        t *= lx
+        d -= t
+        dx[k] = d
+        e = dy[k]
+        q = d * d
+        q += e * e
+        r2[k] = q
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) both variants of :func:`spline_forces` on two particles."""
+    """Compile (or load from the cache) both variants of :func:`spline_forces` and the pair
+    geometry on two particles."""
     i, j = np.zeros(1, np.intp), np.ones(1, np.intp)
     d = np.ones(1)
     for smooth in (True, False):
         spline_forces(i, j, d, d, d, np.zeros((2, 2)), 1.0, 1.0, 1.0, 1.0, 4.0, smooth)
+    x = np.zeros((2, 2))
+    for image in (True, False):
+        pair_geometry(x, i, j, d.copy(), d.copy(), d.copy(), 1.0, 1.0, image, 1.0, 1.0, image)
+    wrap_x(np.zeros(0, np.intp), 0, 1, d.copy(), d.copy(), d.copy(), 1.0, 1.0)
+    wrap_x(i, 0, 0, d.copy(), d.copy(), d.copy(), 1.0, 1.0)

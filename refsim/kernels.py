@@ -76,6 +76,11 @@ def apply(sim, kernel: str) -> str:
     for fm in getattr(sim, "forces", ()):
         if getattr(type(fm), "compiled_kernel", False):
             fm.kernel = used
+    nl = getattr(sim, "nlist", None)          # the per-step pair geometry (refsim.pairs.Pairs.update)
+    if nl is not None:
+        nl.kernel = used
+        if nl.pairs is not None:
+            nl.pairs.kernel = used
     return used
 
 

@@ -187,6 +187,10 @@ class Pairs:
         other kinds, then the end), as :func:`_group_pairs` returns; ``None`` for pairs in any order.
     """
 
+    #: ``"compiled"``: :meth:`update` runs its compiled twin (set by :func:`refsim.kernels.apply` on
+    #: the neighbour list, which hands it to every list it builds); else the NumPy loop
+    kernel = None
+
     def __init__(self, i: np.ndarray, j: np.ndarray, wrap_x=None, category_starts=None):
         self.i = np.ascontiguousarray(i, dtype=np.intp)
         self.j = np.ascontiguousarray(j, dtype=np.intp)
@@ -221,6 +225,8 @@ class Pairs:
         difference and ``r^2`` of a block are done while the block is in cache, so every pair array
         is written once.  The periodic image in x is taken only where :attr:`wrap_x` says a pair
         can straddle the box edge (in y only for a periodic y)."""
+        if self.kernel == "compiled":
+            return self._update_compiled(x, box)
         from . import forces
         m = len(self.i)
         X = np.ascontiguousarray(x[:, 0])
@@ -248,6 +254,23 @@ class Pairs:
         self._r_valid = False
         self.geometry_valid = True
 
+    def _update_compiled(self, x: np.ndarray, box: Box) -> None:
+        """:meth:`update` by its compiled twins (:func:`refsim.compiled.pair_geometry`,
+        :func:`refsim.compiled.wrap_x`): the same operations per pair, the same bits."""
+        from .compiled import pair_geometry, wrap_x
+        w = self.wrap_x
+        wrap_all = w is None
+        lx, ly = float(box.lx), float(box.ly) if box.periodic_y else 1.0
+        pair_geometry(np.ascontiguousarray(x), self.i, self.j, self.dx, self.dy, self.r2, lx, 1.0 / lx,
+                      wrap_all, ly, 1.0 / ly, bool(box.periodic_y))
+        if not wrap_all:
+            if isinstance(w, slice):
+                wrap_x(_NO_INDEX, w.start, w.stop, self.dx, self.dy, self.r2, lx, 1.0 / lx)
+            elif len(w):
+                wrap_x(np.ascontiguousarray(w, dtype=np.intp), 0, 0, self.dx, self.dy, self.r2, lx, 1.0 / lx)
+        self._r_valid = False
+        self.geometry_valid = True
+
     def __getstate__(self):
         d = self.__dict__.copy()
         d.pop("_sums", None)            # incidence matrices (refsim.forces.pair_sums): rebuilt on use
@@ -272,6 +295,9 @@ class Pairs:
             sel = as_slice(np.nonzero(m)[0])
             self._select[key] = sel
         return sel
+
+
+_NO_INDEX = np.zeros(0, np.intp)
 
 
 def _minimum_image(d: np.ndarray, period: float, buf: np.ndarray) -> None:
@@ -314,6 +340,11 @@ class NeighbourList:
         Verlet skin.
     finder : {"kdtree", "cells", "brute"}
     """
+
+    #: the kernel of the per-step pair geometry (:attr:`Pairs.kernel`), set by
+    #: :func:`refsim.kernels.apply`; not run state
+    kernel = None
+    checkpoint_transient = ("kernel",)
 
     def __init__(self, cutoff: float, skin: float, finder: str = "kdtree"):
         if cutoff <= 0 or skin < 0:
@@ -369,6 +400,8 @@ class NeighbourList:
         else:
             wrap = None
         self.pairs = Pairs(i, j, wrap_x=wrap, category_starts=starts)
+        if self.kernel is not None:
+            self.pairs.kernel = self.kernel
         self._x0 = state.x.copy()
         self.n_builds += 1
         return self.pairs

@@ -31,11 +31,11 @@ def _numba():
 
 def evaluate(sim, kernel):
     """Forces, SPH densities and pressures, and the disks' force and torque (eq. 15) with ``kernel``."""
-    for fm in sim.forces:
-        fm.kernel = kernel
+    kernels.apply(sim, kernel)             # the force models and the per-step pair geometry
     sim.nlist.pairs = None                 # the same pair list, rebuilt: nothing left from the other kernel
     sim.compute_forces()
-    out = {"f": sim.state.f.copy()}
+    p = sim.nlist.pairs
+    out = {"f": sim.state.f.copy(), "dx": p.dx.copy(), "dy": p.dy.copy(), "r2": p.r2.copy()}
     for k, fm in enumerate(sim.forces):
         if getattr(fm, "rho", None) is not None:
             sph = (sim.state.kind == FLUID) | (sim.state.kind == WALL) | (
@@ -61,8 +61,7 @@ def assert_twins(sim):
         err = float(np.abs(b[k] - a[k]).max()) if a[k].size else 0.0
         assert np.all(np.isfinite(b[k])) == np.all(np.isfinite(a[k])), k
         assert err <= RTOL * scale, f"{k}: |compiled - numpy| = {err:.3g}, max |numpy| = {scale:.3g}"
-    for fm in sim.forces:
-        fm.kernel = "numpy"
+    kernels.apply(sim, "numpy")
     return a
 
 
@@ -302,6 +301,7 @@ def test_a_resumed_run_keeps_its_kernel(tmp_path):
     run.save_checkpoint(tmp_path)
     again = runner.load_checkpoint(tmp_path)
     assert [getattr(fm, "kernel", None) for fm in again.sim.forces] == ["compiled"] * len(again.sim.forces)
+    assert again.sim.nlist.kernel == "compiled"
 
 
 # --------------------------------------------------------------------------- without numba
