@@ -6,7 +6,7 @@ same per pair, in the same floating-point operations and order, and is chosen by
 ``kernel = "compiled"`` (:mod:`refsim.kernels`).  Importing this module imports numba.
 
 Deterministic accumulation: one pass over the pairs in pair order (serial, no threads), the force
-of pair ``k`` added to two per-particle buffers ``A[i_k]`` and ``B[j_k]``, then ``f += A``,
+of pair ``k`` added to two per-particle sums ``A[i_k]`` and ``B[j_k]``, then ``f += A``,
 ``f -= B``: exactly what the NumPy path's ``f += np.bincount(i, w)``, ``f -= np.bincount(j, w)``
 computes, so the two kernels give the same bits.  :func:`pair_geometry` and :func:`wrap_x` are the
 twins of :meth:`refsim.pairs.Pairs.update` (no sums: each pair's separation is its own).
@@ -32,11 +32,8 @@ def spline_force_over_r(r2, a2, f_over_a, b2, inv_span, cut2, smooth):
     if smooth:
         s = r2 - b2
         s *= inv_span
-        if s < 0.0:
-            s = 0.0
-        elif s > 1.0:
-            s = 1.0
-        s *= s
+        s = min(max(s, 0.0), 1.0)    # np.clip (a select, not a branch: a mispredicted branch per
+        s *= s                       # pair would double the loop's time; NaN stays NaN as in NumPy)
         s = 1.0 - s
         s *= s                   # k(r) of (14)
         s *= f_over_a
@@ -51,23 +48,22 @@ def spline_forces(i, j, dx, dy, r2, f, a2, f_over_a, b2, inv_span, cut2, smooth)
     """Eq. (14) on the pairs ``(i_k, j_k)``: ``F_ij = (F(r)/r) r_ij`` added to ``f[i]`` and subtracted
     from ``f[j]`` (Newton's third law by construction), summed in pair order (module docstring)."""
     n = f.shape[0]
-    ax = np.zeros(n)
-    ay = np.zeros(n)
-    bx = np.zeros(n)
-    by = np.zeros(n)
+    acc = np.zeros((n, 4))       # per particle: sum over i of F_x, F_y, then over j (one cache line)
     for k in range(len(i)):
         fm = spline_force_over_r(r2[k], a2, f_over_a, b2, inv_span, cut2, smooth)
         fx = dx[k] * fm
         fy = dy[k] * fm
-        ax[i[k]] += fx
-        ay[i[k]] += fy
-        bx[j[k]] += fx
-        by[j[k]] += fy
+        a = i[k]
+        b = j[k]
+        acc[a, 0] += fx
+        acc[a, 1] += fy
+        acc[b, 2] += fx
+        acc[b, 3] += fy
     for p in range(n):
-        f[p, 0] += ax[p]
-        f[p, 0] -= bx[p]
-        f[p, 1] += ay[p]
-        f[p, 1] -= by[p]
+        f[p, 0] += acc[p, 0]
+        f[p, 0] -= acc[p, 2]
+        f[p, 1] += acc[p, 1]
+        f[p, 1] -= acc[p, 3]
 
 
 @numba.njit(cache=True)

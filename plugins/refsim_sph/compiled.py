@@ -33,8 +33,7 @@ def density_pass(i, j, r2, dx, dy, w, dwr, G, rho_sum, g_sum, inv_h, norm, dwr_s
     for k in range(len(i)):
         r = math.sqrt(r2[k])
         om = r * inv_h
-        if om > 1.0:
-            om = 1.0
+        om = min(om, 1.0)             # np.minimum (a select, not a branch; NaN stays NaN)
         om = 1.0 - om
         om2 = om * om
         wk = om * 3.0
@@ -60,7 +59,7 @@ def density_pass(i, j, r2, dx, dy, w, dwr, G, rho_sum, g_sum, inv_h, norm, dwr_s
 
 @numba.njit(cache=True)
 def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_lam, use_q, visc, mm,
-               n_core, core_r2, inv_core2, core_scale, fx_sum, fy_sum):
+               n_core, core_r2, inv_core2, core_scale, f_sum):
     """Pass 2 over the force pairs: the pair force of (17), (19), (20) along ``r_ij``,
 
     ``coef = -m^2 [(p_i/rho_i^2 + p_j/rho_j^2) psi'/r + S_ij]``,
@@ -68,7 +67,8 @@ def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_la
     power law ``-16 (v_ij . r_ij) G / (rho_i rho_j (1/mu_i + 1/mu_j))``, ``visc = -16``), plus for the
     first ``n_core`` pairs (the fluid-fluid ones) closer than ``a_core`` the core force (20)
     ``(2 f / a_core)(1 - r^2/a_core^2)^3`` (``core_scale = 2 f / a_core``); ``coef r_ij`` added to
-    ``i`` and subtracted from ``j`` (``fx_sum``, ``fy_sum``, starting at zero).  ``pr = p / rho^2``;
+    ``i`` and subtracted from ``j`` (``f_sum``, shape (n, 2), starting at zero: x and y of a
+    particle side by side, one cache line).  ``pr = p / rho^2``;
     ``li, lj`` are the shear-factor partners of a pair.  Returns ``sum (1 - r^2/a_core^2)^4`` over the
     core pairs (the energy of (20) over ``f a_core / 4``)."""
     e = 0.0
@@ -109,10 +109,10 @@ def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_la
             coef += c3
         fx = dx[k] * coef
         fy = dy[k] * coef
-        fx_sum[a] += fx               # Newton's third law by construction
-        fx_sum[b] -= fx
-        fy_sum[a] += fy
-        fy_sum[b] -= fy
+        f_sum[a, 0] += fx             # Newton's third law by construction
+        f_sum[b, 0] -= fx
+        f_sum[a, 1] += fy
+        f_sum[b, 1] -= fy
     return e
 
 
@@ -125,4 +125,4 @@ def warm_up() -> None:
                      0.4, 1.0, -1.0, 0.0, shear)
     for flags in ((True, False), (False, True), (False, False)):
         force_pass(i, j, i, j, one, one, one, one, one, two, two, two, two, two, two, flags[0], flags[1],
-                   -16.0, -1.0, 1, 1.0, -1.0, 2.0, np.zeros(2), np.zeros(2))
+                   -16.0, -1.0, 1, 1.0, -1.0, 2.0, np.zeros((2, 2)))

@@ -558,16 +558,15 @@ class SPHForce(ForceModel):
         fs, ff = c["force"], c["ff"]
         n_core = ff.stop if self.f_core and ff.start == 0 else 0
         ac = self.a_core if self.f_core else 1.0
-        fx, fy = np.zeros(n), np.zeros(n)
+        fsum = np.zeros((n, 2))
         dummy = np.zeros(1)
         e = force_pass(cont(c["fi"]), cont(c["fj"]), cont(c["li"]), cont(c["lj"]), cont(dx_all[fs]),
                        cont(dy_all[fs]), cont(G[fs]), cont(dwr[fs]), cont(r2[fs]),
                        cont(v[:, 0]), cont(v[:, 1]), rho, p / (rho * rho),
                        dummy if lam is None else lam, dummy if q is None else q, lam is not None, q is not None,
                        -16.0 if q is not None else -16.0 * self.nu, -self.m * self.m,
-                       n_core, self.a_core * self.a_core, -1.0 / (ac * ac), 2.0 * self.f_core / ac, fx, fy)
-        state.f[:, 0] += fx
-        state.f[:, 1] += fy
+                       n_core, self.a_core * self.a_core, -1.0 / (ac * ac), 2.0 * self.f_core / ac, fsum)
+        state.f += fsum
         return self.f_core * ac / 4.0 * float(e) if self.f_core else 0.0
 
     def local_rates(self, state, pairs, sel):
