@@ -27,9 +27,18 @@ def _peak_rss_mb() -> float:
 
 
 def throughput_case(method: str, n_particles: int, concentration: float, seconds: float = 5.0,
-                    seed: int = 0, finder: str | None = None) -> dict:
-    """Build a scene and time whole steps for about ``seconds`` of wall time (after a warm-up)."""
+                    seed: int = 0, finder: str | None = None, kernel: str = "numpy") -> dict:
+    """Build a scene and time whole steps for about ``seconds`` of wall time (after a warm-up), with the
+    pair kernel ``kernel`` (:mod:`refsim.kernels`).  ``compile_seconds`` is the compiled kernel's
+    first call apart (numba compiling its functions, or loading them from its on-disk cache: run in a
+    fresh process, this is what a run pays once at its start); 0 for the NumPy kernel."""
+    from refsim import kernels
     from refsim.registry import get_method
+    t_compile = time.perf_counter()
+    used = kernels.resolve(kernel)
+    if used == "compiled":
+        kernels.warm_up()
+    t_compile = time.perf_counter() - t_compile if used == "compiled" else 0.0
     sc = api.make_scene(method=method, n_particles=n_particles, concentration=concentration, seed=seed,
                            steps=1)
     t_build = time.perf_counter()
@@ -37,6 +46,7 @@ def throughput_case(method: str, n_particles: int, concentration: float, seconds
     t_build = time.perf_counter() - t_build
     if finder:
         sim.nlist.finder = finder
+    kernels.apply(sim, used)
     sim.watch_every = 10                         # the divergence watch stays on (a blow-up must not be timed)
     sim.run(5)                                   # warm-up: first forces, first pair build
     b0, s0 = sim.nlist.n_builds, sim.step_count
@@ -53,7 +63,9 @@ def throughput_case(method: str, n_particles: int, concentration: float, seconds
             "pairs_per_particle": len(sim.nlist.pairs) / sim.state.n,
             "steps_per_rebuild": (sim.step_count - s0) / builds,
             "peak_rss_mb": _peak_rss_mb(), "steps": steps, "seconds": el, "build_seconds": t_build,
-            "finder": sim.nlist.finder}
+            "finder": sim.nlist.finder, **{k if k != "numba" else "numba_version": v
+                                           for k, v in kernels.record(sim).items()},
+            "compile_seconds": t_compile}
 
 
 def _isolated(fn, *args, **kw):
@@ -62,8 +74,9 @@ def _isolated(fn, *args, **kw):
         return ex.submit(fn, *args, **kw).result()
 
 
-def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), seconds=5.0, progress=None):
-    """:func:`throughput_case` for every method x N x c, each in a fresh process.  A (method, N, c) the
+def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), seconds=5.0, progress=None,
+               kernels=("numpy",)):
+    """:func:`throughput_case` for every method x N x c x kernel, each in a fresh process.  A (method, N, c) the
     method refuses (its ``validate``) is left out; a method that can run none of the concentrations
     (a fluid-only plugin at c > 0) is measured at c = 0 instead."""
     from .scene import SceneError
@@ -79,10 +92,11 @@ def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), s
                 cases.append(c)
             cases = [c for c in cases if c in concentrations] or cases[:1]
             for c in cases:
-                row = _isolated(throughput_case, m, n, c, seconds)
-                rows.append(row)
-                if progress:
-                    progress(row)
+                for k in kernels:
+                    row = _isolated(throughput_case, m, n, c, seconds, kernel=k)
+                    rows.append(row)
+                    if progress:
+                        progress(row)
     return rows
 
 

@@ -27,6 +27,9 @@ def add_parser(sub):
                         "at N = 4e4, c = 0.15 alternately, pinned to one core, and print the ratios "
                         "(refsim.against_reference)")
     p.add_argument("--rounds", type=int, default=5, help="with --reference: A B rounds (default 5)")
+    p.add_argument("--kernel", default="auto", metavar="K[,K]",
+                   help="pair kernels to time (refsim.kernels): numpy, compiled, auto (default: compiled when "
+                        "numba imports), or a comma-separated list (e.g. numpy,compiled: each in turn)")
     p.set_defaults(func=cmd_bench)
 
 
@@ -43,31 +46,39 @@ def cmd_bench(a) -> int:
     if a.work_precision:
         writable_folder(a.out, "--out")
     from ..machine import describe, machine_info
+    from ..kernels import resolve
+    kerns = list(dict.fromkeys(resolve(k) for k in a.kernel.split(",") if k))  # compiled without numba: refused
+    if not kerns:
+        raise SceneError("--kernel", a.kernel, "numpy, compiled or auto (or a comma-separated list)")
     if a.reference:
         ref = Path(a.reference)
         if not ((ref / "bench.py").is_file() and (ref / "mkcfg.py").is_file()):
             raise SceneError("--reference", a.reference, "a folder holding the reference step's bench.py and mkcfg.py "
-                             "(e.g. ../shared/bench-reference)")
+                             "")
         if not 1 <= a.rounds <= 100:
             raise SceneError("--rounds", a.rounds, "a number of rounds from 1 to 100")
         from ..against_reference import main as against_reference
-        return against_reference([str(ref), "--rounds", str(a.rounds), "--methods", ",".join(ms)]
-                                 + (["--json", a.json] if a.json else []))
+        return against_reference([str(ref), "--rounds", str(a.rounds), "--methods", ",".join(ms),
+                                  "--kernels", ",".join(kerns)] + (["--json", a.json] if a.json else []))
     print(f"machine: {describe()}")
     sizes = (2500, 10000) if a.quick else SIZES + (LARGE if a.large else ())
     seconds = 2.0 if a.quick else 6.0
     concs = (0.15,) if a.quick else (0.0, 0.15)
-    print(f"{'method':<7}{'N':>8}{'c':>6}{'Mps/s':>8}{'pairs/p':>9}{'steps/rebuild':>15}{'RSS MB':>9}")
+    print("compile s: the compiled kernel's first call in a fresh process (numba compiling, or loading its "
+          "on-disk cache), apart from the steps")
+    print(f"{'method':<7}{'kernel':>9}{'N':>8}{'c':>6}{'Mps/s':>8}{'pairs/p':>9}{'steps/rebuild':>15}{'RSS MB':>9}"
+          f"{'compile s':>11}")
 
     def show(r):
-        print(f"{r['method']:<7}{r['n_particles']:>8}{r['concentration']:>6.2f}"
+        print(f"{r['method']:<7}{r['kernel']:>9}{r['n_particles']:>8}{r['concentration']:>6.2f}"
               f"{r['particle_steps_per_second'] / 1e6:>8.3f}{r['pairs_per_particle']:>9.1f}"
-              f"{r['steps_per_rebuild']:>15.1f}{r['peak_rss_mb']:>9.0f}", flush=True)
-    rows = throughput(ms, sizes, concs, seconds, progress=show)
+              f"{r['steps_per_rebuild']:>15.1f}{r['peak_rss_mb']:>9.0f}{r['compile_seconds']:>11.2f}", flush=True)
+    rows = throughput(ms, sizes, concs, seconds, progress=show, kernels=kerns)
     if a.json:
         from ..storage import atomic_write_json
-        keys = ("method", "n_particles", "concentration", "particle_steps_per_second", "pairs_per_particle",
-                "steps_per_rebuild", "peak_rss_mb")
+        keys = ("method", "kernel", "numba_version", "threads", "n_particles", "concentration",
+                "particle_steps_per_second", "pairs_per_particle", "steps_per_rebuild", "peak_rss_mb",
+                "compile_seconds")
         atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
                                    "machine": machine_info()})
     if a.work_precision:
