@@ -112,6 +112,42 @@ def wrap_x(idx, start, stop, dx, dy, r2, lx, inv_lx):
         r2[k] = q
 
 
+@numba.njit(cache=True)
+def group_pairs(i, j, code, body, lookup, drop, both_body):
+    """The pairs grouped by kind category (:func:`refsim.pairs._group_pairs`): pair ``k``'s rank is
+    ``lookup[code[i] << 5 | code[j]]``, ``drop`` when both ends are fixed or (flag ``both_body``) members
+    of one body; a stable counting sort by rank, the dropped pairs left out.  Returns ``i, j`` grouped
+    and the start of each rank (``drop + 1`` offsets)."""
+    m = len(i)
+    rank = np.empty(m, np.uint8)
+    count = np.zeros(drop + 1, np.intp)
+    for k in range(m):
+        a = i[k]
+        b = j[k]
+        r = lookup[(code[a] << 5) | code[b]]
+        if r & both_body:
+            r &= both_body - 1
+            if body[a] == body[b]:
+                r = drop
+        rank[k] = r
+        count[r] += 1
+    starts = np.zeros(drop + 1, np.intp)
+    for r in range(drop):
+        starts[r + 1] = starts[r] + count[r]
+    fill = starts[:drop].copy()
+    n_kept = starts[drop]
+    i_out = np.empty(n_kept, np.intp)
+    j_out = np.empty(n_kept, np.intp)
+    for k in range(m):
+        r = rank[k]
+        if r < drop:
+            q = fill[r]
+            i_out[q] = i[k]
+            j_out[q] = j[k]
+            fill[r] = q + 1
+    return i_out, j_out, starts
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) both variants of :func:`spline_forces` and the pair
     geometry on two particles."""
@@ -124,3 +160,4 @@ def warm_up() -> None:
         pair_geometry(x, i, j, d.copy(), d.copy(), d.copy(), 1.0, 1.0, image, 1.0, 1.0, image)
     wrap_x(np.zeros(0, np.intp), 0, 1, d.copy(), d.copy(), d.copy(), 1.0, 1.0)
     wrap_x(i, 0, 0, d.copy(), d.copy(), d.copy(), 1.0, 1.0)
+    group_pairs(i, j, np.zeros(2, np.intp), np.full(2, -1, np.intp), np.zeros(1024, np.uint8), 7, 8)

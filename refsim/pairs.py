@@ -124,16 +124,9 @@ _DROP = len(CATEGORY_ORDER) + 1       # after the categories and the "other kind
 _BOTH_BODY = 8                         # flag bit of a key: both ends are body members
 
 
-def _group_pairs(i, j, state):
-    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
-    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
-
-    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; one
-    table lookup turns the key into the category rank (``_DROP`` for fixed-fixed pairs) and a flag
-    for "both in a body", and only the flagged pairs are compared body by body.  The pairs are then
-    stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
-    start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
-    of other kinds, then the end)."""
+def _pair_codes(state):
+    """The 5-bit code of each particle (kind, fixed, in a body) and the table from a pair's 10-bit key
+    to its category rank (:data:`_DROP` for fixed-fixed) with the flag :data:`_BOTH_BODY`."""
     kind = state.kind.astype(np.intp)
     if len(kind) and int(kind.max()) >= 8:
         raise ValueError("particle kinds must be < 8")
@@ -145,6 +138,25 @@ def _group_pairs(i, j, state):
     rank_of[((ci >> 3) & 1).astype(bool) & ((cj >> 3) & 1).astype(bool)] = _DROP
     both_body = ((ci >> 4) & 1).astype(bool) & ((cj >> 4) & 1).astype(bool)
     lookup = (rank_of | np.where(both_body, _BOTH_BODY, 0)).astype(np.uint8)
+    return code, lookup
+
+
+def _group_pairs(i, j, state, kernel=None):
+    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
+    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
+
+    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; one
+    table lookup turns the key into the category rank (``_DROP`` for fixed-fixed pairs) and a flag
+    for "both in a body", and only the flagged pairs are compared body by body.  The pairs are then
+    stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
+    start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
+    of other kinds, then the end).  ``kernel = "compiled"``: the same by its compiled twin
+    (:func:`refsim.compiled.group_pairs`, one counting sort: the same pairs in the same order)."""
+    code, lookup = _pair_codes(state)
+    if kernel == "compiled":
+        from .compiled import group_pairs
+        return group_pairs(np.ascontiguousarray(i), np.ascontiguousarray(j), code, state.body, lookup,
+                           _DROP, _BOTH_BODY)
     key = code.take(i)                 # intp keys: take needs no index conversion
     key <<= 5
     key |= code.take(j)
@@ -387,7 +399,7 @@ class NeighbourList:
         reach = self.cutoff + self.skin
         self.pairs = None           # the old list (and its incidence matrices) go before the new is made
         p = FINDERS[self.finder](state.x, box, reach)
-        i, j, starts = _group_pairs(p[:, 0], p[:, 1], state)
+        i, j, starts = _group_pairs(p[:, 0], p[:, 1], state, self.kernel)
         del p
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it

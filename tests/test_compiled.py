@@ -35,7 +35,10 @@ def evaluate(sim, kernel):
     sim.nlist.pairs = None                 # the same pair list, rebuilt: nothing left from the other kernel
     sim.compute_forces()
     p = sim.nlist.pairs
-    out = {"f": sim.state.f.copy(), "dx": p.dx.copy(), "dy": p.dy.copy(), "r2": p.r2.copy()}
+    out = {"f": sim.state.f.copy(), "dx": p.dx.copy(), "dy": p.dy.copy(), "r2": p.r2.copy(),
+           "i": p.i.copy(), "j": p.j.copy()}     # the grouped pair list: the same pairs in the same order
+    if p.category_starts is not None:
+        out["category_starts"] = np.asarray(p.category_starts).copy()
     for k, fm in enumerate(sim.forces):
         if getattr(fm, "rho", None) is not None:
             sph = (sim.state.kind == FLUID) | (sim.state.kind == WALL) | (

@@ -58,8 +58,8 @@ def density_pass(i, j, r2, dx, dy, w, dwr, G, rho_sum, g_sum, inv_h, norm, dwr_s
 
 
 @numba.njit(cache=True)
-def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_lam, use_q, visc, mm,
-               n_core, core_r2, inv_core2, core_scale, f_sum):
+def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, P, lam, q, use_lam, use_q, visc, mm,
+               n_core, inv_core2, core_scale, f_sum):
     """Pass 2 over the force pairs: the pair force of (17), (19), (20) along ``r_ij``,
 
     ``coef = -m^2 [(p_i/rho_i^2 + p_j/rho_j^2) psi'/r + S_ij]``,
@@ -68,7 +68,8 @@ def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_la
     first ``n_core`` pairs (the fluid-fluid ones) closer than ``a_core`` the core force (20)
     ``(2 f / a_core)(1 - r^2/a_core^2)^3`` (``core_scale = 2 f / a_core``); ``coef r_ij`` added to
     ``i`` and subtracted from ``j`` (``f_sum``, shape (n, 2), starting at zero: x and y of a
-    particle side by side, one cache line).  ``pr = p / rho^2``;
+    particle side by side, one cache line).  ``P`` holds per particle, side by side (one cache line
+    read per end of a pair, not four), ``v_x, v_y, rho`` and ``p / rho^2``;
     ``li, lj`` are the shear-factor partners of a pair.  Returns ``sum (1 - r^2/a_core^2)^4`` over the
     core pairs (the energy of (20) over ``f a_core / 4``)."""
     e = 0.0
@@ -76,14 +77,14 @@ def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_la
         a = i[k]
         b = j[k]
         # viscous part of (19)
-        vr = (vx[a] - vx[b]) * dx[k]
-        t = (vy[a] - vy[b]) * dy[k]
+        vr = (P[a, 0] - P[b, 0]) * dx[k]
+        t = (P[a, 1] - P[b, 1]) * dy[k]
         vr += t
         if use_q:
-            den = rho[a] * rho[b]
+            den = P[a, 2] * P[b, 2]
             den *= q[li[k]] + q[lj[k]]
         else:
-            den = rho[a] + rho[b]
+            den = P[a, 2] + P[b, 2]
         if use_lam:
             lp = lam[li[k]] + lam[lj[k]]
             lp *= 0.5
@@ -92,16 +93,17 @@ def force_pass(i, j, li, lj, dx, dy, G, dwr, r2, vx, vy, rho, pr, lam, q, use_la
         vr /= den
         vr *= visc
         # pressure part (p_i / rho_i^2 + p_j / rho_j^2) psi'/r, eq. (17)
-        coef = pr[a] + pr[b]
+        coef = P[a, 3] + P[b, 3]
         coef *= dwr[k]
         coef += vr
         coef *= mm
-        if k < n_core and r2[k] < core_r2:
-            # core potential (20) between fluid particles
+        if k < n_core:
+            # core potential (20) between fluid particles: zero from r = a_core on, where NumPy
+            # leaves the pair out (max(.., 0): a select, not a branch mispredicted at random; at
+            # r^2 within round-off of a_core^2 the term is ~1e-48 where NumPy has none)
             c = r2[k] * inv_core2
             c += 1.0
-            if c < 0.0:
-                c = 0.0
+            c = max(c, 0.0)
             c3 = c * c
             c3 *= c
             e += c3 * c
@@ -124,5 +126,5 @@ def warm_up() -> None:
         density_pass(i, j, one, one, one, np.empty(1), np.empty(1), np.empty(1), np.zeros(2), np.zeros(2),
                      0.4, 1.0, -1.0, 0.0, shear)
     for flags in ((True, False), (False, True), (False, False)):
-        force_pass(i, j, i, j, one, one, one, one, one, two, two, two, two, two, two, flags[0], flags[1],
-                   -16.0, -1.0, 1, 1.0, -1.0, 2.0, np.zeros((2, 2)))
+        force_pass(i, j, i, j, one, one, one, one, one, np.ones((2, 4)), two, two, flags[0], flags[1],
+                   -16.0, -1.0, 1, -1.0, 2.0, np.zeros((2, 2)))

@@ -562,10 +562,10 @@ class SPHForce(ForceModel):
         dummy = np.zeros(1)
         e = force_pass(cont(c["fi"]), cont(c["fj"]), cont(c["li"]), cont(c["lj"]), cont(dx_all[fs]),
                        cont(dy_all[fs]), cont(G[fs]), cont(dwr[fs]), cont(r2[fs]),
-                       cont(v[:, 0]), cont(v[:, 1]), rho, p / (rho * rho),
+                       np.column_stack([v[:, 0], v[:, 1], rho, p / (rho * rho)]),
                        dummy if lam is None else lam, dummy if q is None else q, lam is not None, q is not None,
                        -16.0 if q is not None else -16.0 * self.nu, -self.m * self.m,
-                       n_core, self.a_core * self.a_core, -1.0 / (ac * ac), 2.0 * self.f_core / ac, fsum)
+                       n_core, -1.0 / (ac * ac), 2.0 * self.f_core / ac, fsum)
         state.f += fsum
         return self.f_core * ac / 4.0 * float(e) if self.f_core else 0.0
 
