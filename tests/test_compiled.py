@@ -336,3 +336,19 @@ def test_importing_refsim_does_not_import_numba():
     code = "import refsim, sys; refsim.make_scene(method='sph'); print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_every_compiled_function_is_cached_on_disk():
+    """``cache=True`` on every twin: a second process loads them from numba's cache, compiling nothing."""
+    nb = _numba()
+    from numba.core.caching import NullCache
+    from refsim import compiled
+    from refsim_sph import compiled as sph_compiled
+    found = 0
+    for mod in (compiled, sph_compiled):
+        for name in dir(mod):
+            f = getattr(mod, name)
+            if isinstance(f, nb.core.registry.CPUDispatcher):
+                found += 1
+                assert not isinstance(f._cache, NullCache), f"{mod.__name__}.{name} is not cached"
+    assert found >= 6
