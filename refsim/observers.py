@@ -24,7 +24,7 @@ class COMVelocity:
 class ProppantSpread:
     """Mean distance of the proppant disks from the centre line, in half-widths: a structural
     observable.  The arrangement of the disks keeps relaxing long after the momentum has
-    (DESIGN.md), so steady state is declared only when this series is stationary too."""
+    (the design card), so steady state is declared only when this series is stationary too."""
 
     def __init__(self, w: float):
         self.w = float(w)

@@ -18,7 +18,7 @@ One :class:`SPHForce` evaluates, on one set of pair arrays per step,
    ``beta / (a_cut v_s) = 0.23`` for a ``beta`` that appears nowhere else.  We read beta as the
    kinematic viscosity ``nu = mu_i / rho_i = 0.23 a_cut v_s`` (= 0.4225 at N = 4e4; i.e.
    ``alpha = 8 * 0.23``), which is what gives the paper's Re ~ 30 with its body force
-   ``m g / f = 6e-5`` (DESIGN.md).  The factor 16 makes the continuum limit of the viscous
+   ``m g / f = 6e-5`` (the design card).  The factor 16 makes the continuum limit of the viscous
    term exactly ``nu laplacian(v)`` in 2D (plus a bulk part ``2 nu grad div v``);
 4. the purely repulsive core potential (20) between fluid particles,
    ``Phi(r) = f a_core / 4 (1 - r^2/a_core^2)^4``, i.e. the pair force

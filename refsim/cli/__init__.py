@@ -1,5 +1,5 @@
 """The ``refsim`` command line: one module per subcommand, each with ``add_parser(sub)`` and its
-``cmd_<name>(args)`` (the contract docs and outside checks rely on; see DESIGN.md)."""
+``cmd_<name>(args)`` (the contract docs and outside checks rely on)."""
 from __future__ import annotations
 
 import argparse
