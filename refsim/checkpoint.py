@@ -73,9 +73,16 @@ class CheckpointError(SceneError):
         return (CheckpointError, (self.path, self.problem))
 
 
+#: scene fields that do not enter the scene hash: the pair kernel (:mod:`refsim.kernels`) changes how
+#: the numbers are computed, not what they are, so a checkpoint resumes with either kernel, and one
+#: written before the field existed keeps its hash
+HASH_EXCLUDED = ("kernel",)
+
+
 def scene_hash(scene) -> str:
-    """SHA-256 of the scene's fields (canonical JSON)."""
+    """SHA-256 of the scene's fields (canonical JSON), but :data:`HASH_EXCLUDED`."""
     d = scene.to_dict() if isinstance(scene, Scene) else scene
+    d = {k: v for k, v in d.items() if k not in HASH_EXCLUDED}
     text = json.dumps(json.loads(json.dumps(d)), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 

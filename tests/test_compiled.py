@@ -307,6 +307,16 @@ def test_a_resumed_run_keeps_its_kernel(tmp_path):
     assert again.sim.nlist.kernel == "compiled"
 
 
+def test_the_kernel_is_not_in_the_scene_hash():
+    """A checkpoint written before the ``kernel`` field existed (its scene has none) keeps its hash, and
+    one resumes whichever kernel the scene names: the kernel changes how, not what, is computed."""
+    from refsim.checkpoint import scene_hash
+    sc = refsim.make_scene(method="pd", n_particles=400, steps=40, kernel="numpy")
+    old = {k: v for k, v in sc.to_dict().items() if k != "kernel"}
+    assert scene_hash(sc) == scene_hash(old) == scene_hash(sc.replace(kernel="auto"))
+    assert scene_hash(sc) != scene_hash(sc.replace(seed=sc.seed + 1))
+
+
 # --------------------------------------------------------------------------- without numba
 def test_without_numba_compiled_is_refused_before_any_work_and_auto_is_numpy(monkeypatch):
     """numba hidden: ``kernel = "compiled"`` is a SceneError naming the fast extra, ``auto`` runs NumPy."""
