@@ -31,13 +31,20 @@ def test_against_reference_alternates_and_reports_the_ratio(tmp_path, capsys):
         print(json.dumps({"psps": 1.0e6, "t_step_ms": 1.0, "n": 2500, "maxrss_MB": 10.0}))
     '''))
     out = tmp_path / "runs.json"
+    from refsim import kernels
+    kerns = ["numpy"] + (["compiled"] if kernels.numba_module() is not None else [])
     assert against_reference.main([str(ref), "--rounds", "2", "--particles", "2500", "--methods", "pd",
-                                   "--steps", "2", "--reps", "1", "--json", str(out)]) == 0
+                                   "--steps", "2", "--reps", "1", "--json", str(out),
+                                   "--kernels", ",".join(kerns)]) == 0
     text = capsys.readouterr().out
-    assert "machine:" in text and "reference pd" in text and "refsim pd (block 32768)" in text
+    assert "machine:" in text and "reference pd" in text
     runs = json.loads(out.read_text())["runs"]
-    ours = [r["psps"] for r in runs["refsim|pd|32768"]]
-    assert len(ours) == 2 and len(runs["reference|pd|0"]) == 2
-    line = next(ln for ln in text.splitlines() if ln.startswith("refsim pd (block 32768)"))
-    ratio = float(line.split()[-3])
+    assert len(runs["reference|pd|0|"]) == 2
+    for k in kerns:
+        assert f"refsim pd {k} (block 32768)" in text
+        got = runs[f"refsim|pd|32768|{k}"]
+        assert len(got) == 2 and all(r["kernel"] == k for r in got)
+    ours = [r["psps"] for r in runs["refsim|pd|32768|numpy"]]
+    line = next(ln for ln in text.splitlines() if ln.startswith("refsim pd numpy (block 32768)"))
+    ratio = float(line.split()[-4])              # ratio of medians (then median ratio, RSS, compile s)
     assert abs(ratio - statistics.median(ours) / 1e6) < 0.006          # printed to 2 decimals
