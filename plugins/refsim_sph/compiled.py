@@ -11,7 +11,9 @@ Deterministic accumulation: each loop is serial and adds pair ``k``'s terms to p
 in pair order (``out[i_k] += w_k`` then ``out[j_k] += w_k``, or ``-=`` for the antisymmetric force
 sum).  That is the order of the NumPy path's sparse incidence products
 (:class:`refsim.forces.PairSums`, a column-by-column matrix-vector product), so both kernels give
-the same bits; only the core energy (a diagnostic) is summed in another order.
+the same bits; only the core energy (a diagnostic) is summed in another order, and the core term
+(20) is taken on every fluid-fluid pair as ``max(1 - r^2/a_core^2, 0)^3`` where NumPy takes the pairs
+inside ``a_core``: the two differ by ~1e-48 for a pair within round-off of ``a_core``.
 """
 from __future__ import annotations
 
