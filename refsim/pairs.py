@@ -124,16 +124,9 @@ _DROP = len(CATEGORY_ORDER) + 1       # after the categories and the "other kind
 _BOTH_BODY = 8                         # flag bit of a key: both ends are body members
 
 
-def _group_pairs(i, j, state):
-    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
-    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
-
-    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; one
-    table lookup turns the key into the category rank (``_DROP`` for fixed-fixed pairs) and a flag
-    for "both in a body", and only the flagged pairs are compared body by body.  The pairs are then
-    stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
-    start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
-    of other kinds, then the end)."""
+def _pair_codes(state):
+    """The 5-bit code of each particle (kind, fixed, in a body) and the table from a pair's 10-bit key
+    to its category rank (:data:`_DROP` for fixed-fixed) with the flag :data:`_BOTH_BODY`."""
     kind = state.kind.astype(np.intp)
     if len(kind) and int(kind.max()) >= 8:
         raise ValueError("particle kinds must be < 8")
@@ -145,6 +138,25 @@ def _group_pairs(i, j, state):
     rank_of[((ci >> 3) & 1).astype(bool) & ((cj >> 3) & 1).astype(bool)] = _DROP
     both_body = ((ci >> 4) & 1).astype(bool) & ((cj >> 4) & 1).astype(bool)
     lookup = (rank_of | np.where(both_body, _BOTH_BODY, 0)).astype(np.uint8)
+    return code, lookup
+
+
+def _group_pairs(i, j, state, kernel=None):
+    """Drop the pairs that never matter (two fixed particles, two members of one body) and group
+    the rest by kind category (:data:`CATEGORY_ORDER`), keeping the finder's order within a category.
+
+    One small code per particle (kind, fixed, in a body: 5 bits) makes a 10-bit key per pair; one
+    table lookup turns the key into the category rank (``_DROP`` for fixed-fixed pairs) and a flag
+    for "both in a body", and only the flagged pairs are compared body by body.  The pairs are then
+    stably sorted by rank, the dropped ones left out.  Returns ``i, j`` and the
+    start of each category in them (``len(CATEGORY_ORDER) + 2`` offsets: the categories, then pairs
+    of other kinds, then the end).  ``kernel = "compiled"``: the same by its compiled twin
+    (:func:`refsim.compiled.group_pairs`, one counting sort: the same pairs in the same order)."""
+    code, lookup = _pair_codes(state)
+    if kernel == "compiled":
+        from .compiled import group_pairs
+        return group_pairs(np.ascontiguousarray(i), np.ascontiguousarray(j), code, state.body, lookup,
+                           _DROP, _BOTH_BODY)
     key = code.take(i)                 # intp keys: take needs no index conversion
     key <<= 5
     key |= code.take(j)
@@ -187,6 +199,10 @@ class Pairs:
         other kinds, then the end), as :func:`_group_pairs` returns; ``None`` for pairs in any order.
     """
 
+    #: ``"compiled"``: :meth:`update` runs its compiled twin (set by :func:`refsim.kernels.apply` on
+    #: the neighbour list, which hands it to every list it builds); else the NumPy loop
+    kernel = None
+
     def __init__(self, i: np.ndarray, j: np.ndarray, wrap_x=None, category_starts=None):
         self.i = np.ascontiguousarray(i, dtype=np.intp)
         self.j = np.ascontiguousarray(j, dtype=np.intp)
@@ -221,6 +237,8 @@ class Pairs:
         difference and ``r^2`` of a block are done while the block is in cache, so every pair array
         is written once.  The periodic image in x is taken only where :attr:`wrap_x` says a pair
         can straddle the box edge (in y only for a periodic y)."""
+        if self.kernel == "compiled":
+            return self._update_compiled(x, box)
         from . import forces
         m = len(self.i)
         X = np.ascontiguousarray(x[:, 0])
@@ -248,6 +266,23 @@ class Pairs:
         self._r_valid = False
         self.geometry_valid = True
 
+    def _update_compiled(self, x: np.ndarray, box: Box) -> None:
+        """:meth:`update` by its compiled twins (:func:`refsim.compiled.pair_geometry`,
+        :func:`refsim.compiled.wrap_x`): the same operations per pair, the same bits."""
+        from .compiled import pair_geometry, wrap_x
+        w = self.wrap_x
+        wrap_all = w is None
+        lx, ly = float(box.lx), float(box.ly) if box.periodic_y else 1.0
+        pair_geometry(np.ascontiguousarray(x), self.i, self.j, self.dx, self.dy, self.r2, lx, 1.0 / lx,
+                      wrap_all, ly, 1.0 / ly, bool(box.periodic_y))
+        if not wrap_all:
+            if isinstance(w, slice):
+                wrap_x(_NO_INDEX, w.start, w.stop, self.dx, self.dy, self.r2, lx, 1.0 / lx)
+            elif len(w):
+                wrap_x(np.ascontiguousarray(w, dtype=np.intp), 0, 0, self.dx, self.dy, self.r2, lx, 1.0 / lx)
+        self._r_valid = False
+        self.geometry_valid = True
+
     def __getstate__(self):
         d = self.__dict__.copy()
         d.pop("_sums", None)            # incidence matrices (refsim.forces.pair_sums): rebuilt on use
@@ -272,6 +307,9 @@ class Pairs:
             sel = as_slice(np.nonzero(m)[0])
             self._select[key] = sel
         return sel
+
+
+_NO_INDEX = np.zeros(0, np.intp)
 
 
 def _minimum_image(d: np.ndarray, period: float, buf: np.ndarray) -> None:
@@ -315,6 +353,11 @@ class NeighbourList:
     finder : {"kdtree", "cells", "brute"}
     """
 
+    #: the kernel of the per-step pair geometry (:attr:`Pairs.kernel`), set by
+    #: :func:`refsim.kernels.apply`; not run state
+    kernel = None
+    checkpoint_transient = ("kernel",)
+
     def __init__(self, cutoff: float, skin: float, finder: str = "kdtree"):
         if cutoff <= 0 or skin < 0:
             raise ValueError(f"neighbour list needs cutoff > 0 and skin >= 0, got {cutoff}, {skin}")
@@ -356,7 +399,7 @@ class NeighbourList:
         reach = self.cutoff + self.skin
         self.pairs = None           # the old list (and its incidence matrices) go before the new is made
         p = FINDERS[self.finder](state.x, box, reach)
-        i, j, starts = _group_pairs(p[:, 0], p[:, 1], state)
+        i, j, starts = _group_pairs(p[:, 0], p[:, 1], state, self.kernel)
         del p
         # pairs that can straddle the periodic x edge before the next rebuild: those with a particle
         # within reach + max_drift of the edge.  Any other particle moves less than max_drift, so it
@@ -369,6 +412,8 @@ class NeighbourList:
         else:
             wrap = None
         self.pairs = Pairs(i, j, wrap_x=wrap, category_starts=starts)
+        if self.kernel is not None:
+            self.pairs.kernel = self.kernel
         self._x0 = state.x.copy()
         self.n_builds += 1
         return self.pairs
