@@ -84,13 +84,18 @@ def _num(d, key, where, optional=False, positive=False):
 
 def read(path) -> dict:
     """Read and validate a correlation file; returns the document.  Raises :class:`CorrelationError`."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
+    from .storage import MAX_JSON_BYTES, _no_duplicates, read_regular
+    try:   # a regular file of bounded size only: no FIFO, device or endless read
+        text = read_regular(path, MAX_JSON_BYTES, "correlation file").decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise CorrelationError(f"{path}: cannot read the correlation file ({exc})") from None
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
+        doc = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+    except RecursionError:
+        raise CorrelationError(f"{path}: not a JSON correlation file (nested too deeply)") from None
+    except (json.JSONDecodeError, ValueError) as exc:
+        if isinstance(exc, CorrelationError):
+            raise CorrelationError(f"{path}: {exc}") from None
         raise CorrelationError(f"{path}: not a JSON correlation file ({exc})") from None
     except CorrelationError as exc:
         raise CorrelationError(f"{path}: {exc}") from None

@@ -33,9 +33,26 @@ def check_export_path(path) -> Path:
         raise SceneError("--export", str(path), f"a file in a folder ({parent} is a file)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SceneError("--export", str(path), f"a file in a folder you can write to ({parent} is not writable)")
-    if p.with_suffix(".csv").is_dir():
-        raise SceneError("--export", str(path), f"a name whose CSV {p.with_suffix('.csv')} is not a folder")
+    csv_path = p.with_suffix(".csv")
+    if csv_path.is_dir():
+        raise SceneError("--export", str(path), f"a name whose CSV {csv_path} is not a folder")
+    if (csv_path.exists() or csv_path.is_symlink()) and not _is_export_csv(csv_path):
+        raise SceneError("--export", str(path), f"a name whose CSV {csv_path} is not another file: it exists and is "
+                         "no refsim export (move it, or choose another name)")
     return p
+
+
+def _is_export_csv(path) -> bool:
+    """``path`` is a regular file (not a link) starting with the header line refsim's export CSV has."""
+    from .storage import _is_regular
+    if not _is_regular(path):
+        return False
+    head = ",".join(CSV_COLUMNS) + "\n"
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(head)).decode("utf-8", "replace") == head
+    except OSError:
+        return False
 
 
 def _f(x):
@@ -77,7 +94,9 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
     from . import sweep as sw
     notes = [] if notes is None else notes
     spec = sw.read_sweep(sweep_dir)
-    fits = fits if fits is not None else sw.fit_sweep(sweep_dir)
+    if fits is None:
+        fits = sw.fit_sweep(sweep_dir)
+        notes.extend(sw.dropped_notes(fits.get("dropped", [])))
     items = sw.results(sweep_dir, spec)
     rows = sw.summary_rows(items, with_body_force=True)
     groups: dict = {}

@@ -109,8 +109,9 @@ class Result:
         d = read_json(res)
         npz = res.parent / "arrays.npz"
         series = {}
-        if npz.exists():
-            data = npz.read_bytes()
+        if npz.exists() or npz.is_symlink():
+            from .storage import MAX_NPZ_BYTES, read_regular
+            data = read_regular(npz, MAX_NPZ_BYTES, "arrays.npz")   # no FIFO, device or unbounded read
             want = d.get(ARRAYS_DIGEST) if isinstance(d, dict) else None
             if want is not None and hashlib.sha256(data).hexdigest() != want:
                 from .scene import SceneError

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import io
 import json
 import os
+import re
+import stat
 import tempfile
 import threading
 from pathlib import Path
@@ -18,10 +21,80 @@ CHECKPOINT = "checkpoint.npz"
 LEGACY_CHECKPOINT = "checkpoint.pkl"
 
 
+#: the random part :func:`tempfile.mkstemp` puts in a name (8 characters of its alphabet; tests use others)
+_TEMP_PART = r"[A-Za-z0-9_]{1,32}"
+
+
+def _is_regular(p: Path) -> bool:
+    """``p`` is a regular file itself (not a link, a folder, a FIFO or a device)."""
+    try:
+        return stat.S_ISREG(os.lstat(p).st_mode)
+    except OSError:
+        return False
+
+
 def temp_files(path) -> list[Path]:
-    """The temporary files :func:`atomic_write` makes for ``path`` (left behind only by a kill)."""
+    """The temporary files :func:`atomic_write` makes for ``path`` (left behind only by a kill): regular
+    files named ``.NAME.XXXXXXXX.tmp`` exactly, never a link or another file that merely looks alike."""
     path = Path(path)
-    return sorted(path.parent.glob(f".{path.name}.*.tmp"))
+    pat = re.compile(rf"^\.{re.escape(path.name)}\.{_TEMP_PART}\.tmp$")
+    return sorted(p for p in path.parent.glob(f".{glob.escape(path.name)}.*.tmp")
+                  if pat.match(p.name) and _is_regular(p))
+
+
+def remove_temp_files(folder, names) -> None:
+    """Remove the temporaries a killed :func:`atomic_write` of ``folder/NAME`` left, for each NAME in
+    ``names`` (:func:`temp_files`); nothing else in ``folder`` is touched."""
+    for name in names:
+        for tmp in temp_files(Path(folder) / name):
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+
+
+#: the largest JSON file refsim reads (sweep.json, result.json, a correlation): 64 MiB
+MAX_JSON_BYTES = 64 * 2 ** 20
+#: the largest arrays.npz refsim reads beside a result.json: 4 GiB
+MAX_NPZ_BYTES = 4 * 2 ** 30
+
+
+def read_regular(path, limit: int, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path`` (a link to one is followed), at most ``limit`` of them.
+    Opened without blocking, so a FIFO never hangs; a FIFO, a device (``/dev/zero``), a folder or a file
+    over ``limit`` bytes is an :class:`OSError` saying so, before anything is read."""
+    path = Path(path)
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a folder" if stat.S_ISDIR(st.st_mode)
+                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "not a regular file")
+            raise OSError(f"{path} is {kind}, not a regular {what}")
+        if st.st_size > limit:
+            raise OSError(f"{path} has {st.st_size} bytes, more than the {limit} a {what} may have")
+        chunks, left = [], limit + 1
+        while left > 0:
+            b = os.read(fd, min(left, 1 << 20))
+            if not b:
+                break
+            chunks.append(b)
+            left -= len(b)
+        data = b"".join(chunks)
+        if len(data) > limit:
+            raise OSError(f"{path} grew past the {limit} bytes a {what} may have")
+        return data
+    finally:
+        os.close(fd)
+
+
+def _no_duplicates(pairs):
+    d = {}
+    for k, v in pairs:
+        if k in d:
+            raise ValueError(f"duplicate key {k!r}")
+        d[k] = v
+    return d
 
 
 _UMASK_LOCK = threading.Lock()
@@ -119,9 +192,17 @@ def atomic_write_npz(path, **arrays) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def read_json(path):
-    with open(path) as fh:
-        return json.load(fh)
+def read_json(path, limit: int = MAX_JSON_BYTES):
+    """The JSON document in the regular file ``path`` (:func:`read_regular`: no FIFO, device or file
+    over ``limit`` bytes).  Raises :class:`OSError` for those, :class:`ValueError` for text that is not
+    JSON, an object with a key twice, or nesting deeper than Python can parse (no RecursionError)."""
+    data = read_regular(path, limit, "JSON file")
+    try:
+        return json.loads(data.decode("utf-8"), object_pairs_hook=_no_duplicates)
+    except RecursionError:
+        raise ValueError(f"{path}: JSON nested too deeply") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc})") from None
 
 
 #: the lock file of a folder a run or a sweep is writing into (:func:`folder_lock`)
@@ -150,6 +231,12 @@ def writable_folder(out, field: str = "out") -> Path:
         raise SceneError(field, str(out), "a folder (a dangling symbolic link of that name exists)")
     if out.exists() and not out.is_dir():
         raise SceneError(field, str(out), "a folder (a file of that name exists)")
+    if not out.exists():   # a/rel/../x would leave a stray a/rel: every folder before a '..' must exist
+        parts = out.parts
+        for k, part in enumerate(parts):
+            if part == ".." and k and not Path(*parts[:k]).is_dir():
+                raise SceneError(field, str(out), f"a path whose folders before '..' exist ({Path(*parts[:k])} "
+                                 "does not; write the path without '..')")
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=out)
@@ -262,7 +349,8 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
     from .scene import SceneError
     out = writable_folder(out)
     if not overwrite:
-        names = [p.name for p in out.iterdir() if not (p.name.startswith(".") and p.name.endswith(".tmp"))]
+        own = {t.name for n in RUN_FILES for t in temp_files(out / n)}
+        names = [p.name for p in out.iterdir() if p.name not in own]
         foreign = sorted(n for n in names if n not in RUN_FILES)
         if foreign:
             raise SceneError("out", str(out), f"an empty folder or a refsim run folder (it holds {foreign[0]!r}"
@@ -283,8 +371,4 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
         if (out / LEGACY_CHECKPOINT).exists():
             raise SceneError("out", str(out), f"a folder without the {LEGACY_CHECKPOINT} of an older refsim "
                              "(which cannot be resumed: delete it, or --overwrite)")
-    for tmp in list(out.glob(".*.tmp")):
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+    remove_temp_files(out, RUN_FILES)        # only those of refsim's own writes

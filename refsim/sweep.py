@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
+import shlex
 import shutil
 import sys
 import time
@@ -53,6 +55,12 @@ def _as_list(name, values, conv, what):
     if values is None or isinstance(values, (str, int, float)):
         values = [values]
     try:
+        size = len(values)
+    except TypeError:
+        size = None
+    if size is not None and size > MAX_LIST:   # bounded before a value is converted
+        raise SceneError(name, f"a list of {size} values", f"{what}; at most {MAX_LIST} values")
+    try:
         out = [conv(v) for v in values]
     except (TypeError, ValueError):
         raise SceneError(name, values, what) from None
@@ -62,8 +70,19 @@ def _as_list(name, values, conv, what):
 
 
 def _int(v):
+    """An integer from an int, an integral float (exactly: at most 2^53), or its text ("7", "1e3");
+    a number a float cannot hold exactly (a seed above 2^53 given as a float) is refused, never rounded."""
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, str):
+        try:
+            return int(v.strip())
+        except ValueError:
+            pass
     f = float(v)
-    if not f.is_integer():
+    if not f.is_integer() or abs(f) > 2 ** 53:
         raise ValueError(v)
     return int(f)
 
@@ -83,6 +102,8 @@ def parse_list(text: str, conv=float, name="list", example="0,0.1,0.2"):
 INTERRUPT_GRACE = 8.0
 #: seeds of one sweep at most (1e12 allocated until MemoryError, 3e7 validated for minutes)
 MAX_SEEDS = 10_000
+#: values of one list of a sweep (seeds, concentrations, ...) at most, and runs of a sweep at most
+MAX_LIST, MAX_RUNS = MAX_SEEDS, 100_000
 
 
 def run_key(method, c, n, g, seed) -> str:
@@ -116,6 +137,10 @@ def define_sweep(methods, concentrations, seeds, *, particles=(2500,), body_forc
                        ("particles", particles), ("body_forces", body_forces)):
         if len(set(vals)) != len(vals):
             raise SceneError(name, vals, "each value once")
+    total = len(methods) * (len(conc) + (0.0 not in conc)) * len(seeds) * len(particles) * len(body_forces)
+    if total > MAX_RUNS:
+        raise SceneError("seeds", f"{total} runs", f"a sweep of at most {MAX_RUNS} runs (methods x concentrations "
+                         "x seeds x particles x body forces)")
     if 0.0 not in conc:
         conc.append(0.0)
         if notes is not None:
@@ -205,7 +230,19 @@ def check_run_folder(folder) -> None:
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
         what = f"a symbolic link to {os.readlink(folder)}" if folder.is_symlink() else "a file"
         raise SceneError("out", str(folder.parent.parent), f"a sweep folder whose {RUNS_DIR}/{folder.name} is a run "
-                         f"folder of the sweep, not {what}: delete it (rm {folder}) and run the same command again")
+                         f"folder of the sweep, not {what}: delete it (rm {shlex.quote(str(folder))}) and run the "
+                         "same command again")
+
+
+def check_runs_folder(out) -> None:
+    """Before any work: ``out/runs`` must be missing or a real folder.  A symbolic link (or a file) there
+    would make the sweep write its runs into, and delete run folders from, a place that is not the
+    sweep's: refused (:class:`SceneError`, exit 2) with the path to delete."""
+    runs = Path(out) / RUNS_DIR
+    if runs.is_symlink() or (runs.exists() and not runs.is_dir()):
+        what = f"a symbolic link to {os.readlink(runs)}" if runs.is_symlink() else "a file"
+        raise SceneError("out", str(out), f"a sweep folder whose {RUNS_DIR} is a folder of the sweep, not {what}: "
+                         f"delete it (rm {shlex.quote(str(runs))}) and run the same command again")
 
 
 #: seconds between the progress lines of a running run of a sweep (``progress=True``), on stderr
@@ -255,8 +292,8 @@ def _run_one(kw, folder, progress=None):
         except Exception:  # unreadable checkpoint: start afresh
             same = False
         if same:
-            for tmp in folder.glob(".*.tmp"):  # left by a write that was killed
-                tmp.unlink()
+            from .storage import RUN_FILES, remove_temp_files
+            remove_temp_files(folder, RUN_FILES)  # left by a write that was killed
             return api.resume(folder, progress=progress)
     if folder.exists():
         shutil.rmtree(folder)  # a half-written run is never reused
@@ -382,6 +419,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
                      seed_start=seed_start, notes=notes, **fields)
     out = as_path(out, "out")
     check_folder(out, spec, overwrite)
+    check_runs_folder(out)
     say = _printer(progress)
     for n in notes:
         say(f"note: {n}")
@@ -396,8 +434,8 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     try:
         writable_folder(out)              # created and probed before any run starts
         with folder_lock(out, "sweep"):     # two sweeps never run in one folder at once
-            for tmp in [*out.glob(f".{SWEEP_FILE}.*.tmp"), *out.glob(f".{SUMMARY_FILE}.*.tmp")]:
-                tmp.unlink(missing_ok=True)  # left by a sweep killed while writing
+            from .storage import remove_temp_files
+            remove_temp_files(out, (SWEEP_FILE, SUMMARY_FILE))  # left by a sweep killed while writing
             if fresh:
                 shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
                 (out / SUMMARY_FILE).unlink(missing_ok=True)
@@ -405,7 +443,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
             atomic_write_json(out / SWEEP_FILE, {"plan": spec, "runs": len(tasks), "refsim_version": __version__})
             say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
             failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []
-            rows = summarize(out)
+            rows = summarize(out, say)
     except KeyboardInterrupt:
         if ex is not None:
             ex.interrupt()
@@ -477,8 +515,9 @@ def read_sweep(out) -> dict:
     path = Path(out) / SWEEP_FILE
     try:
         spec = read_json(path)["plan"]
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
-        raise SceneError("sweep folder", str(out), f"a folder holding a sweep ({SWEEP_FILE})") from None
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        why = f": {exc}" if isinstance(exc, (OSError, ValueError)) and not isinstance(exc, FileNotFoundError) else ""
+        raise SceneError("sweep folder", str(out), f"a folder holding a readable sweep ({SWEEP_FILE}{why})") from None
     try:
         if not isinstance(spec, dict) or not isinstance(spec.get("fields"), dict) or \
                 not all(isinstance(spec.get(k), list) for k in SPEC_LISTS) or set(spec["fields"]) - set(RUN_FIELDS):
@@ -491,27 +530,70 @@ def read_sweep(out) -> dict:
     return spec
 
 
-def results(out, spec=None) -> list:
-    """``[(scene_kwargs, Result or None)]`` of every run of the sweep in ``out``, in spec order."""
+#: the largest effective viscosity a result may report (reduced units; the paper's are ~0.4 to ~10)
+MAX_MU_EFF = 1e6
+
+
+def physical_problem(res):
+    """Why the result ``res`` cannot be a physical run (a text), or None: ``mu_eff``, ``v_av``, ``f_p`` and
+    the channel width must be finite numbers > 0, ``mu_eff`` at most :data:`MAX_MU_EFF`, and ``mu_eff``
+    the (12) of the others, ``f_p w^2 / (12 v_av)``, to 1e-9 (what every refsim run writes)."""
+    vals = {}
+    for k in ("mu_eff", "v_av", "f_p", "channel_width"):
+        v = getattr(res, k, None)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            return f"{k} = {v!r} (a finite number > 0 expected)"
+        vals[k] = float(v)
+    if vals["mu_eff"] > MAX_MU_EFF:
+        return f"mu_eff = {vals['mu_eff']!r} (at most {MAX_MU_EFF:g} expected)"
+    want = vals["f_p"] * vals["channel_width"] ** 2 / (12.0 * vals["v_av"])
+    if not math.isfinite(want) or abs(vals["mu_eff"] - want) > 1e-9 * want:
+        return f"mu_eff = {vals['mu_eff']!r}, not f_p w^2 / (12 v_av) = {want!r} of its own numbers"
+    return None
+
+
+def results(out, spec=None, dropped=None) -> list:
+    """``[(scene_kwargs, Result or None)]`` of every run of the sweep in ``out``, in spec order.  A finished
+    run whose numbers are not physical (:func:`physical_problem`) counts as not finished (None); with a list
+    ``dropped``, ``"runs/<key>: <why>"`` is appended to it for each."""
     spec = spec or read_sweep(out)
     items = []
     for kw in sweep_scenes(spec):
         key = run_key(kw["method"], kw["concentration"], kw["n_particles"], kw["body_force"], kw["seed"])
-        items.append((kw, load_done(Path(out) / RUNS_DIR / key, _scene_dict(kw))))
+        res = load_done(Path(out) / RUNS_DIR / key, _scene_dict(kw))
+        why = physical_problem(res) if res is not None else None
+        if why is not None:
+            if dropped is not None:
+                dropped.append(f"{RUNS_DIR}/{key}: {why}")
+            res = None
+        items.append((kw, res))
     return items
 
 
-def summarize(out) -> list:
+def dropped_notes(dropped) -> list:
+    """Notes for the runs :func:`results` left out: ``left out runs/<key>: <why>``."""
+    return [f"left out {d}; the other runs are used" for d in dropped]
+
+
+def summarize(out, say=None) -> list:
     """Read every run of the sweep in ``out`` back, write ``summary.csv`` atomically, return its rows
-    (:func:`refsim.summary.summary_rows`)."""
+    (:func:`refsim.summary.summary_rows`); ``say(text)`` hears of runs left out as not physical."""
     spec = read_sweep(out)
-    rows = summary_rows(results(out, spec), with_body_force=len(spec["body_forces"]) > 1)
+    dropped: list = []
+    rows = summary_rows(results(out, spec, dropped), with_body_force=len(spec["body_forces"]) > 1)
     write_csv(Path(out) / SUMMARY_FILE, rows)
+    for n in dropped_notes(dropped):
+        if say is not None:
+            say(f"note: {n}")
     return rows
 
 
 def fit_sweep(out) -> dict:
-    """The fits of ``refsim fit`` for the sweep in ``out`` (:func:`refsim.summary.fits`)."""
+    """The fits of ``refsim fit`` for the sweep in ``out`` (:func:`refsim.summary.fits`); ``"dropped"``
+    lists the finished runs left out as not physical (:func:`results`)."""
     spec = read_sweep(out)
-    items = results(out, spec)
-    return fits(spec, summary_rows(items, with_body_force=True), items=items)
+    dropped: list = []
+    items = results(out, spec, dropped)
+    res = fits(spec, summary_rows(items, with_body_force=True), items=items)
+    res["dropped"] = dropped
+    return res

@@ -209,11 +209,9 @@ def test_planned_benchmarked_and_labelled_with_no_core_line_naming_it(dpd, tmp_p
     assert row["method"] == "dpd" and row["particle_steps_per_second"] > 0
     drawn = []
     monkeypatch.setattr(plots, "relative_viscosity", lambda panels, path, caption="": drawn.extend(panels))
-    sweep_dir = tmp_path / "sweep"
-    sweep_dir.mkdir()
-    (sweep_dir / "sweep.json").write_text("{}")
-    (sweep_dir / "summary.csv").write_text("method,concentration,n_particles,mu_rel,mu_rel_std\n"
-                                           "dpd,0.0,400,1.0,0.0\n")
+    sweep_dir = tmp_path / "sweep"      # the plot draws the runs themselves (issue 31), so a real tiny sweep
+    from refsim import sweep as sw
+    sw.sweep(["dpd"], [0.0], 1, out=sweep_dir, particles=(400,), steps=20, progress=False, workers=1)
     assert cli_plot._plot_sweep(sweep_dir, summary_only=True) == 0
     (label, _, _, _, _, colour), = drawn[0][1]
     assert label.startswith("DPD, N = 400") and colour == "tab:purple"

@@ -30,6 +30,9 @@ def cmd_fit(a) -> int:
         from ..export import check_export_path
         check_export_path(export)
     res = fit_sweep(a.sweep_dir)
+    from ..sweep import dropped_notes
+    for n in dropped_notes(res.get("dropped", [])):
+        print(f"note: {n}", file=sys.stderr)
     if getattr(a, "power_law", False):
         return _print_rheology(a.sweep_dir, res)
     print("mu_s(c)/mu_s(0) = 1 + 2c + k c^3 (eq. 34 of the paper: k = 28.5), at the placed concentrations")

@@ -41,52 +41,52 @@ def cmd_plot(a) -> int:
 
 
 def _plot_sweep(folder: Path, summary_only: bool) -> int:
-    import csv
-    import math
+    """relative_viscosity.png from the runs of the sweep (the summary recomputed from them, as the sweep
+    writes it; a summary.csv found there is not read), and run.png in each finished run's folder.  A
+    ``runs`` that is a symbolic link is refused; a run folder that is one is not drawn into."""
     from .. import plots
-    from ..result import Result
+    from .. import sweep as sw
+    from ..summary import summary_rows
+    spec = sw.read_sweep(folder)
+    sw.check_runs_folder(folder)
+    dropped: list = []
+    items = sw.results(folder, spec, dropped)
+    for n in sw.dropped_notes(dropped):
+        _say(f"note: {n}")
     failed = 0
-    summary = folder / "summary.csv"
-    if summary.is_file():
-        with open(summary, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+    rows = [r for r in summary_rows(items, with_body_force=True) if r["runs"]]
+    if rows:
         groups: dict = {}
         for r in rows:
-            key = (r["method"], r["n_particles"], r.get("body_force", ""))
-            groups.setdefault(key, []).append(r)
-
-        def num(x):
-            try:
-                return float(x)
-            except (TypeError, ValueError):
-                return math.nan
+            groups.setdefault((r["method"], r["n_particles"], r["body_force"]), []).append(r)
+        multi = len(spec["body_forces"]) > 1
         series = []
-        for k, ((method, n, g), rs) in enumerate(sorted(groups.items())):
-            rs = sorted(rs, key=lambda r: num(r["concentration"]))
-            label = f"{registry.label(method)}, N = {n}" + (f", g = {g}" if g and g != "default" else "")
-            series.append((label, [num(r["concentration"]) for r in rs], [num(r["mu_rel"]) for r in rs],
-                           plots.nan_to_zero([num(r["mu_rel_std"]) for r in rs]), "osd^v"[k % 5],
+        for k, ((method, n, g), rs) in enumerate(sorted(groups.items(), key=lambda kv: repr(kv[0]))):
+            rs = sorted(rs, key=lambda r: r["concentration"])
+            label = f"{registry.label(method)}, N = {n}" + (f", g = {g:g}" if multi and g is not None else "")
+            series.append((label, [r["concentration"] for r in rs], [r["mu_rel"] for r in rs],
+                           plots.nan_to_zero([r["mu_rel_std"] for r in rs]), "osd^v"[k % 5],
                            registry.color(method, k)))
         path = folder / "relative_viscosity.png"
         plots.relative_viscosity([("relative viscosity", series)], path,
-                                 caption=f"{folder}: mean ± std over seeds (summary.csv)")
+                                 caption=f"{folder}: mean ± std over seeds (from the runs)")
         _say(f"wrote {path}")
     else:
-        _say(f"{summary} not found (no finished sweep yet): no relative_viscosity.png")
+        _say(f"no finished runs in {folder / sw.RUNS_DIR} yet: no relative_viscosity.png")
     if not summary_only:
-        runs = sorted(p.parent for p in (folder / "runs").glob("*/result.json"))
         n = 0
-        for run in runs:
-            try:
-                res = Result.load(run)
-            except (OSError, ValueError, TypeError):
+        for kw, res in items:
+            if res is None:
+                continue
+            run = folder / sw.RUNS_DIR / sw.run_key(kw["method"], kw["concentration"], kw["n_particles"],
+                                                   kw["body_force"], kw["seed"])
+            if run.is_symlink():
+                _say(f"not drawn: {run} is a symbolic link, not a run folder of the sweep")
                 failed += 1
                 continue
             if draw_run(res, run) is None:
                 failed += 1
             else:
                 n += 1
-        _say(f"wrote {RUN_PNG} in {n} run folder(s) of {folder / 'runs'}" + (f"; {failed} failed" if failed else ""))
+        _say(f"wrote {RUN_PNG} in {n} run folder(s) of {folder / sw.RUNS_DIR}" + (f"; {failed} failed" if failed else ""))
     return 1 if failed else 0
-
-
