@@ -17,9 +17,15 @@ to (so ``sim.bodies`` and the SPH force's ``bodies`` stay one object).  A neighb
 saved as its pair indices (their order matters for floating-point sums) and rebuilt with
 :class:`refsim.pairs.Pairs`; a scene is saved as its hash; functions, classes and modules (code,
 not state) only by name.  A class may list attributes that are pure caches, rebuilt on first use,
-in ``checkpoint_transient``: they are not saved and are ``None`` after a resume; and attributes it
+in ``checkpoint_transient``: they are not saved and are ``None`` after a resume; attributes it
 gained after checkpoints of it were first written, in ``checkpoint_added``: a checkpoint without one
-keeps the fresh build's value (an older run stays resumable).
+keeps the fresh build's value (an older run stays resumable); and attributes its build derives from
+the scene (time step, run length, body force, watch interval, thermostat layers, neighbour finder,
+masses, ...), in ``checkpoint_derived``: they are not state, so the checkpoint's value must equal
+the fresh build's (compared value for value, arrays and nested objects included) or the checkpoint
+is refused naming the attribute (its digest is a checksum, not a signature: anyone can edit a value
+and recompute it).  A frozen dataclass is derived as a whole.  A list of 8 or more floats (an
+observer's series) is saved as one ``float64`` array, not as JSON text in the manifest.
 
 **Loading** never unpickles, never evaluates, never imports anything named in the file.  The file
 is checked before any array is read (a zip archive of uncompressed ``.npy`` members, exactly the
@@ -51,7 +57,13 @@ from .storage import atomic_write
 
 FORMAT = "refsim-checkpoint"
 #: bump when the layout of the file or of the state tree changes: older files are then refused
-FORMAT_VERSION = 2
+#: (3: lists of floats as arrays; version 2 files, which hold them as JSON, are still read)
+FORMAT_VERSION = 3
+READ_VERSIONS = (2, 3)
+#: the largest manifest read (JSON text; a version 2 file carries its series in it)
+MAX_MANIFEST_BYTES = 256 * 2 ** 20
+#: a list of at least this many floats is saved as one float64 array
+FLOAT_LIST_MIN = 8
 META = "meta"
 #: dtype kinds an array of a checkpoint may have (bool, integers, floats, complex, text)
 ARRAY_KINDS = "biufcU"
@@ -97,6 +109,62 @@ def _transient(cls) -> frozenset:
     return _declared(cls, "checkpoint_transient")
 
 
+def _derived(cls) -> frozenset:
+    """Attributes of ``cls`` derived from the scene by a fresh build (``checkpoint_derived``; every
+    field of a frozen dataclass)."""
+    names = set(_declared(cls, "checkpoint_derived"))
+    params = getattr(cls, "__dataclass_params__", None)
+    if params is not None and params.frozen:
+        names.update(getattr(cls, "__dataclass_fields__", {}))
+    return frozenset(names) - _declared(cls, "checkpoint_state")
+
+
+def fingerprint(o, _depth=0, _seen=None):
+    """A comparable, hashable picture of a value: equal for two values a resume may take as the same
+    (numbers by their bits, arrays by dtype, shape and bytes, objects by class and attributes)."""
+    if _depth > 200:
+        return ("deep",)
+    t = type(o)
+    if o is None or t in (bool, int, str):
+        return (t.__name__, o)
+    if t is float:
+        return ("float", o.hex() if math.isfinite(o) else repr(o))
+    if isinstance(o, np.generic):
+        return ("scalar", o.dtype.str, o.tobytes())
+    if isinstance(o, np.ndarray):
+        return ("array", o.dtype.str, o.shape, np.ascontiguousarray(o).tobytes())
+    seen = _seen if _seen is not None else set()
+    if id(o) in seen:
+        return ("cycle",)
+    seen = seen | {id(o)}
+    sub = lambda v: fingerprint(v, _depth + 1, seen)  # noqa: E731
+    if t in (list, tuple):
+        return (t.__name__, tuple(sub(v) for v in o))
+    if t is dict:
+        return ("dict", tuple((sub(k), sub(v)) for k, v in o.items()))
+    if t is slice:
+        return ("slice", o.start, o.stop, o.step)
+    if isinstance(o, Scene):
+        return ("scene", scene_hash(o))
+    if isinstance(o, types.MethodType):
+        return ("method", o.__func__.__name__, sub(o.__self__))
+    if isinstance(o, _CODE):
+        return ("code", getattr(o, "__qualname__", getattr(o, "__name__", repr(o))))
+    if isinstance(o, np.random.Generator):
+        return ("rng", type(o.bit_generator).__name__)
+    if hasattr(o, "__dict__"):
+        skip = _transient(t)
+        return ("object", _type_name(t), tuple((k, sub(v)) for k, v in vars(o).items() if k not in skip))
+    return ("other", _type_name(t))
+
+
+def _short(v) -> str:
+    if isinstance(v, np.ndarray):
+        return repr(v.tolist()) if v.size <= 4 else f"an array {v.dtype}{list(v.shape)}"
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _pairs_type():
     from .pairs import Pairs
     return Pairs
@@ -140,6 +208,8 @@ class _Writer:
             return {"array": self._array(o, path), "id": self._new_id(o)}
         if t is list:
             n = self._new_id(o)
+            if len(o) >= FLOAT_LIST_MIN and all(type(v) is float for v in o):   # a series: one array
+                return {"floats": self._array(np.array(o, dtype=np.float64), path), "id": n}
             return {"list": [self.encode(v, f"{path}[{k}]") for k, v in enumerate(o)], "id": n}
         if t is tuple:
             return {"tuple": [self.encode(v, f"{path}[{k}]") for k, v in enumerate(o)]}
@@ -297,6 +367,9 @@ def _read(path: Path) -> Checkpoint:
             by_name[i.filename[:-4]] = i
         if META not in by_name:
             raise CheckpointError(path, "not a refsim checkpoint (no manifest)")
+        if by_name[META].file_size > MAX_MANIFEST_BYTES:
+            raise CheckpointError(path, f"a manifest of {by_name[META].file_size} bytes, more than the "
+                                  f"{MAX_MANIFEST_BYTES} a checkpoint's manifest may have")
         raw = _read_member(zf, by_name[META], path)
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise CheckpointError(path, "malformed manifest")
@@ -306,9 +379,9 @@ def _read(path: Path) -> Checkpoint:
             raise CheckpointError(path, f"malformed manifest ({exc})") from None
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise CheckpointError(path, "not a refsim checkpoint (manifest of another format)")
-        if meta.get("version") != FORMAT_VERSION:
+        if meta.get("version") not in READ_VERSIONS or type(meta.get("version")) is not int:
             raise CheckpointError(path, f"checkpoint format version {meta.get('version')!r}; this refsim "
-                                  f"reads version {FORMAT_VERSION} only (start the run again)")
+                                  f"reads versions {', '.join(map(str, READ_VERSIONS))} only (start the run again)")
         declared = meta.get("arrays")
         if not isinstance(declared, dict) or set(declared) != set(by_name) - {META}:
             raise CheckpointError(path, "the arrays in the file are not those of its manifest")
@@ -337,6 +410,10 @@ def _read(path: Path) -> Checkpoint:
 # =============================================================================== restoring
 class _Mismatch(Exception):
     pass
+
+
+class _Derived(_Mismatch):
+    """A scene-derived value of the checkpoint that is not the fresh build's."""
 
 
 class _Restorer:
@@ -397,6 +474,15 @@ class _Restorer:
                 raise _Mismatch(f"{path}: an array where a fresh build has a {type(fresh).__name__}")
             self._remember(node, a)
             return a
+        if "floats" in node:
+            a = self.arrays.pop(node["floats"], None) if isinstance(node["floats"], str) else None
+            if a is None or a.dtype != np.float64 or a.ndim != 1:
+                raise _Mismatch(f"{path}: unknown, reused or malformed series array")
+            self._check_container(fresh, list, path)
+            out = fresh if type(fresh) is list and self._claim(fresh) else []
+            self._remember(node, out)
+            out[:] = a.tolist()
+            return out
         if "list" in node:
             self._check_container(fresh, list, path)
             out = fresh if type(fresh) is list and self._claim(fresh) else []
@@ -518,10 +604,19 @@ class _Restorer:
         if missing:
             raise _Mismatch(f"{path}: the checkpoint lacks attribute(s) {', '.join(missing)} of a fresh "
                             f"{cls.__name__}")
+        derived = _derived(cls)
         new = {}
         for k, v in state:
             if k in new or k in skip or k.startswith("__") or (k not in d and hasattr(cls, k)):
                 raise _Mismatch(f"{path}: unexpected attribute {k!r} of {cls.__name__}")
+            if k in derived and k in d:   # from the scene, not state: must equal the fresh build's
+                want = fingerprint(d[k])
+                got = self.restore(d[k], v, f"{path}.{k}")
+                if fingerprint(got) != want:
+                    raise _Derived(f"{path}.{k} is {_short(got)} in the checkpoint where the scene builds "
+                                   f"{_short(d[k]) if fingerprint(d[k]) == want else 'another value'}")
+                new[k] = got
+                continue
             new[k] = self.restore(d.get(k, _ABSENT), v, f"{path}.{k}")
         d.update(new)                   # through __dict__: frozen dataclasses too
         for k in skip:
@@ -536,6 +631,10 @@ def restore(ck: Checkpoint, fresh_root):
     r = _Restorer(ck)
     try:
         out = r.restore(fresh_root, ck.meta.get("tree"), "run")
+    except _Derived as exc:
+        raise CheckpointError(ck.path, f"a value derived from its scene differs from what the scene builds "
+                              f"({exc}): edited, or written by another version of refsim or of a plugin; "
+                              f"refused (start the run again)") from None
     except _Mismatch as exc:
         raise CheckpointError(ck.path, f"does not match the run its scene builds ({exc}); it was written "
                               f"by another version of refsim or of a plugin, or edited") from None

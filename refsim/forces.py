@@ -132,6 +132,8 @@ class SplineForce(ForceModel):
     """
 
     name = "spline"
+    #: the force's parameters come from the scene: a checkpoint may not change them
+    checkpoint_derived = ("a", "f", "cutoff", "b", "kinds")
 
     def __init__(self, a: float, f: float, cutoff: float,
                  kinds=((FLUID, FLUID), (FLUID, WALL), (FLUID, PROPPANT), (PROPPANT, WALL))):

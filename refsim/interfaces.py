@@ -110,6 +110,10 @@ class RunInfo:
     ``build`` made the object (e.g. the iterations of an overlap relaxation).
     """
 
+    #: a frozen dataclass: every field is derived from the scene and must equal the fresh build's on a
+    #: resume (:mod:`refsim.checkpoint`), except ``parameters``, which may record the build's bookkeeping
+    checkpoint_state: ClassVar[tuple] = ("parameters",)
+
     channel_width: float = _item("always", "w, the width in mu_eff = f_p w^2 / (12 v_av) (12) and the range "
                                  "of the profile layers", _number(0.0, lo_open=True))
     f_p: float = _item("always", "the driving force per area f_p of (12) (rho_f g0: held fixed at every c, "
@@ -229,6 +233,8 @@ class Integrator(ABC):
     """Advances a simulation by one time step ``dt``."""
 
     name: ClassVar[str] = "integrator"
+    #: the time step comes from the scene: a checkpoint may not change it (:mod:`refsim.checkpoint`)
+    checkpoint_derived: ClassVar[tuple] = ("dt",)
 
     def __init__(self, dt: float):
         if not (np.isfinite(dt) and dt > 0):

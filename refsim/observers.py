@@ -26,6 +26,8 @@ class ProppantSpread:
     observable.  The arrangement of the disks keeps relaxing long after the momentum has
     (DESIGN.md), so steady state is declared only when this series is stationary too."""
 
+    checkpoint_derived = ("w",)     # from the scene (refsim.checkpoint): not state
+
     def __init__(self, w: float):
         self.w = float(w)
         self.v: list[float] = []
@@ -43,6 +45,8 @@ class VelocityProfile:
     the time average can be taken over the steady part only (:meth:`average`).
     :meth:`snapshot` records an instantaneous profile (see ``Scene.profile_every``).
     """
+
+    checkpoint_derived = ("w", "n_layers", "block", "edges", "y")   # from the scene: not state
 
     def __init__(self, w: float, n_layers: int, block: int = 50):
         self.w, self.n_layers, self.block = float(w), int(n_layers), int(block)

@@ -315,6 +315,9 @@ class NeighbourList:
     finder : {"kdtree", "cells", "brute"}
     """
 
+    #: from the scene (:mod:`refsim.checkpoint`): a checkpoint may not change them
+    checkpoint_derived = ("cutoff", "skin", "finder", "max_drift")
+
     def __init__(self, cutoff: float, skin: float, finder: str = "kdtree"):
         if cutoff <= 0 or skin < 0:
             raise ValueError(f"neighbour list needs cutoff > 0 and skin >= 0, got {cutoff}, {skin}")

@@ -54,6 +54,9 @@ class RigidBodies:
         Disk radius R (for overlap checks).
     """
 
+    #: from the scene, not state (:mod:`refsim.checkpoint`): poses and velocities are the state
+    checkpoint_derived = ("members", "owner", "offsets", "mass", "inertia", "radius")
+
     members: np.ndarray
     owner: np.ndarray
     offsets: np.ndarray

@@ -155,6 +155,8 @@ class Run:
     #: added after checkpoints of a Run were first written: an older checkpoint restores without it
     #: (the CPU time then counts from the resume)
     checkpoint_added = ("cpu_seconds",)
+    #: derived from the scene by the fresh build: a checkpoint's value must equal it (issue 31)
+    checkpoint_derived = ("method_name", "max_steps", "adaptive", "check_every", "sample_every", "min_steps")
 
     def __init__(self, method, scene, sim):
         self.method_name = method.name
@@ -705,22 +707,51 @@ def _fixed_shapes(run: Run) -> dict:
     if sim.bodies is not None:
         arrays.update({f"bodies.{k}": getattr(sim.bodies, k) for k in
                        ("members", "owner", "offsets", "pos", "vel", "angle", "omega", "mass", "inertia", "radius")})
-    return {k: (a.shape, a.dtype) for k, a in arrays.items()}
+    out = {k: (a.shape, a.dtype) for k, a in arrays.items()}
+    # what the scene fixes beyond the attributes refsim.checkpoint compares (checkpoint_derived): the
+    # observers and their intervals, and the clock's offset from step_count * dt (0 for a fresh build)
+    out["observer intervals"] = [(_observer_name(o), int(every)) for o, every in sim.observers]
+    out["clock"] = float(sim.time) - sim.step_count * float(sim.dt)
+    return out
+
+
+def _observer_name(o) -> str:
+    o = getattr(o, "__self__", o)
+    return f"{type(o).__module__}.{type(o).__qualname__}"
 
 
 def _check_restored(run: Run, shapes: dict, path) -> None:
-    """The particle and body arrays keep the shapes of the fresh build; pair indices are in range."""
+    """The particle and body arrays keep the shapes of the fresh build; pair indices are in range; the
+    observers and their intervals are the fresh build's; the step count is within the run's length and
+    the clock is ``step_count * dt``; the series have one sample per ``sample_every`` steps."""
     restored = _fixed_shapes(run)
+    sim = run.sim
+    if not (type(sim.step_count) is int and 0 <= sim.step_count <= run.max_steps):
+        raise _ck.CheckpointError(path, f"step count {sim.step_count!r}, not 0 .. {run.max_steps} (the run's "
+                                  "length its scene builds)")
+    for k in ("observer intervals", "clock"):
+        want, got = shapes.pop(k), restored.pop(k)
+        if k == "clock":
+            ok = isinstance(got, float) and math.isfinite(got) and \
+                abs(got - want) <= 1e-6 * max(1.0, abs(sim.step_count * float(sim.dt)))
+            got = f"time {sim.time!r} at step {sim.step_count} (dt = {sim.dt!r})"
+        else:
+            ok = got == want
+        if not ok:
+            raise _ck.CheckpointError(path, f"{k}: {got} where the scene builds {want}")
+    n_samples = sim.step_count // run.sample_every
+    for name, series in (("com.t", run.com.t), ("com.v", run.com.v),
+                         ("spread.v", run.spread.v if run.spread is not None else None)):
+        if series is not None and len(series) != n_samples:
+            raise _ck.CheckpointError(path, f"{name} has {len(series)} samples where {sim.step_count} steps "
+                                      f"every {run.sample_every} give {n_samples}")
     for k, s in shapes.items():
         if restored.get(k) != s:
             raise _ck.CheckpointError(path, f"{k} of shape {restored.get(k, ('?',))[0]} where the scene "
                                       f"builds {s[0]}")
-    sim = run.sim
     pairs, n = sim.nlist.pairs, sim.state.n
     if pairs is not None and len(pairs) and max(int(pairs.i.max()), int(pairs.j.max())) >= n:
         raise _ck.CheckpointError(path, "neighbour pairs out of range")
-    if not (isinstance(sim.step_count, int) and 0 <= sim.step_count):
-        raise _ck.CheckpointError(path, f"step count {sim.step_count!r}")
 
 
 def resume_run(run: Run, *, out=None, progress=None, checkpoint_every=None, checkpoint_seconds=None) -> Result:

@@ -110,6 +110,11 @@ class Simulation:
     the last two come from ``info`` when it is given.
     """
 
+    #: derived from the scene by a method's build, not state: a checkpoint's value must equal the fresh
+    #: build's (:mod:`refsim.checkpoint`); the clock, sub-steps, pairs and observers are state
+    checkpoint_derived = ("body_force", "box", "y_bounds", "overlap_tolerance", "watch_every", "stability_every",
+                          "speed_limit", "free_idx", "mobile_idx", "inv_mass")
+
     def __init__(self, state: ParticleState, box: Box, forces: list[ForceModel], integrator: Integrator,
                  thermostat: Thermostat | None = None, bodies: RigidBodies | None = None,
                  body_force: float = 0.0, skin: float = 0.0, rng: np.random.Generator | None = None,

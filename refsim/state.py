@@ -30,6 +30,9 @@ class ParticleState:
         Force accumulator, filled by the force models each step.
     """
 
+    #: from the scene, not state: a checkpoint's must equal the fresh build's (:mod:`refsim.checkpoint`)
+    checkpoint_derived = ("m", "kind", "fixed", "body")
+
     x: np.ndarray
     v: np.ndarray
     m: np.ndarray

@@ -356,7 +356,7 @@ def test_another_format_version_is_refused(tmp_path, capsys):
         meta["version"] = C.FORMAT_VERSION + 1
     rewrite(out / runner.CHECKPOINT, future)
     line = one_line_error(*resume_cli(out, capsys))
-    assert f"format version {C.FORMAT_VERSION + 1}" in line and f"reads version {C.FORMAT_VERSION}" in line
+    assert f"format version {C.FORMAT_VERSION + 1}" in line and f"reads versions {', '.join(map(str, C.READ_VERSIONS))}" in line
 
 
 def test_a_checkpoint_error_survives_a_process_pool():

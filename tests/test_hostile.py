@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -281,3 +282,158 @@ def test_suggested_commands_are_shell_quoted(tmp_path, capsys):
     capsys.readouterr()
     assert _sweep(out) == 2
     assert f"rm {shlex.quote(str(run))}" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ a resume that believes its scene
+PD_TINY = dict(method="pd", concentration=0.0, n_particles=400, seed=3, steps=200)
+
+
+def _pd_checkpoint(tmp_path, steps=100) -> Path:
+    from refsim import runner
+    from refsim.registry import get_method
+    sc = refsim.make_scene(**PD_TINY)
+    run = runner.start_run(get_method(sc.method), sc)
+    run.sim.run(steps)
+    out = tmp_path / "run"
+    run.save_checkpoint(out)
+    return out
+
+
+def _edit_attr(suffix):
+    """An edit for :func:`test_checkpoint.rewrite` setting every attribute whose dotted path ends with
+    ``suffix`` (``integrator.dt``) to a value, its digest recomputed (a forgery anyone can make)."""
+    def walk(node, path, value, hits):
+        if isinstance(node, dict):
+            if "object" in node:
+                for kv in node["state"]:
+                    p = f"{path}.{kv[0]}"
+                    if p.endswith("." + suffix):
+                        kv[1] = value
+                        hits.append(p)
+                    else:
+                        walk(kv[1], p, value, hits)
+            for key in ("list", "tuple"):
+                for v in node.get(key, []):
+                    walk(v, path, value, hits)
+
+    def make(value):
+        def edit(meta, arrays):
+            hits = []
+            walk(meta["tree"], "run", value, hits)
+            assert hits, suffix
+        return edit
+    return make
+
+
+@pytest.mark.parametrize("suffix,value,named", [
+    ("integrator.dt", -0.09, "dt"), ("max_steps", 10 ** 6, "max_steps"), ("sim.body_force", 0.5, "body_force"),
+    ("watch_every", 0, "watch_every"), ("thermostat.n_layers", 0, "n_layers"), ("nlist.finder", "nosuch", "finder"),
+    ("speed_limit", 1e300, "speed_limit"), ("info.f_p", 123.0, "f_p"), ("sample_every", 1, "sample_every"),
+    ("check_every", 0, "check_every"), ("step_count", 10 ** 6, "step count"), ("sim.time", -5.0, "clock"),
+])
+def test_a_resume_rederives_every_scene_value_and_refuses_an_edited_one(tmp_path, capsys, suffix, value, named):
+    from test_checkpoint import rewrite
+    from refsim.runner import CHECKPOINT
+    out = _pd_checkpoint(tmp_path)
+    good = (out / CHECKPOINT).read_bytes()
+    rewrite(out / CHECKPOINT, _edit_attr(suffix)(value))
+    before = _tree(out)
+    capsys.readouterr()
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and named in err, err
+    assert _tree(out) == before                   # nothing written: no result, the checkpoint kept
+    (out / CHECKPOINT).write_bytes(good)           # the genuine one resumes
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 0
+    assert json.loads((out / "result.json").read_text())["steps"] == 200
+
+
+def test_an_edited_observer_interval_or_series_is_refused(tmp_path, capsys):
+    from test_checkpoint import rewrite
+    from refsim.runner import CHECKPOINT
+    out = _pd_checkpoint(tmp_path)
+    good = (out / CHECKPOINT).read_bytes()
+
+    def interval(meta, arrays):
+        obs = [kv for kv in meta["tree"]["state"] if kv[0] == "sim"][0][1]
+        obs = [kv for kv in obs["state"] if kv[0] == "observers"][0][1]
+        obs["list"][0]["tuple"][1] = 0              # COM velocity every 0 steps
+    rewrite(out / CHECKPOINT, interval)
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and "observer intervals" in err
+
+    def short_series(meta, arrays):              # the first series saved: the COM velocity's times
+        name = re.search(r'"floats": "(a[0-9]+)"', json.dumps(meta["tree"])).group(1)
+        arrays[name] = arrays[name][:3].copy()
+    (out / CHECKPOINT).write_bytes(good)
+    rewrite(out / CHECKPOINT, short_series)
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and "com.t" in err
+
+
+def _float_lists(node, found):
+    if isinstance(node, dict):
+        if "list" in node and len(node["list"]) >= 8 and all(type(v) is float for v in node["list"]):
+            found.append(node)
+        for v in node.values():
+            _float_lists(v, found)
+    elif isinstance(node, list):
+        for v in node:
+            _float_lists(v, found)
+    return found
+
+
+def _manifest(path):
+    import zipfile
+    with zipfile.ZipFile(path) as zf, zf.open("meta.npy") as fp:
+        return json.loads(np.lib.format.read_array(fp).tobytes())
+
+
+def test_series_are_arrays_in_the_npz_not_json_and_old_checkpoints_still_resume(tmp_path, capsys):
+    """Format 3 keeps the observer series as float64 members (the manifest's size does not grow with
+    the steps); a format 2 checkpoint (series as JSON) still resumes, to the same result."""
+    from test_checkpoint import rewrite
+    from refsim import checkpoint as C
+    from refsim.runner import CHECKPOINT
+    out = _pd_checkpoint(tmp_path, steps=40)
+    small = (out / CHECKPOINT)
+    meta = _manifest(small)
+    assert meta["version"] == 3 and not _float_lists(meta["tree"], [])
+    size40 = len(json.dumps(meta))
+    out2 = _pd_checkpoint(tmp_path / "b", steps=160)
+    assert len(json.dumps(_manifest(out2 / CHECKPOINT))) - size40 < 200      # 30 more samples of 2 series
+
+    def as_version_2(meta, arrays):                # what refsim wrote before issue 31
+        def back(node):
+            if isinstance(node, dict):
+                if "floats" in node:
+                    vals = arrays.pop(node.pop("floats")).tolist()
+                    node["list"] = vals
+                for v in list(node.values()):
+                    back(v)
+            elif isinstance(node, list):
+                for v in node:
+                    back(v)
+        back(meta["tree"])
+        meta["version"] = 2
+    shutil_copy = __import__("shutil").copytree
+    shutil_copy(out2, tmp_path / "v2")
+    rewrite(tmp_path / "v2" / CHECKPOINT, as_version_2)
+    assert _manifest(tmp_path / "v2" / CHECKPOINT)["version"] == 2
+    assert _float_lists(_manifest(tmp_path / "v2" / CHECKPOINT)["tree"], [])
+    assert main(["run", "--resume", str(out2), "--quiet", "--no-plot"]) == 0
+    assert main(["run", "--resume", str(tmp_path / "v2"), "--quiet", "--no-plot"]) == 0
+    a, b = refsim.Result.load(out2), refsim.Result.load(tmp_path / "v2")
+    assert a.mu_eff == b.mu_eff and np.array_equal(a.series["com_velocity"], b.series["com_velocity"])
+    assert C.FORMAT_VERSION == 3
+
+
+def test_a_manifest_over_its_cap_is_refused_before_it_is_parsed(tmp_path, capsys, monkeypatch):
+    from refsim import checkpoint as C
+    out = _pd_checkpoint(tmp_path)
+    monkeypatch.setattr(C, "MAX_MANIFEST_BYTES", 1000)
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and "manifest" in err and "1000" in err

@@ -66,6 +66,8 @@ class StripeBerendsen(Thermostat):
 
     name = "berendsen-stripe"
     touches_bodies = False        # fluid particles only (members and disks are never rescaled)
+    #: from the scene, not state: a checkpoint may not change them (refsim.checkpoint)
+    checkpoint_derived = ("kT", "width", "layer", "y_lo", "n_layers", "c", "dof_correction")
 
     def __init__(self, kT: float, width: float, layer: float, y_lo: float, y_hi: float,
                  dt: float | None = None, tau: float | None = None, dof_correction: bool = False):

@@ -123,6 +123,9 @@ class SPHForce(ForceModel):
     """
 
     name = "sph"
+    #: the force's parameters come from the scene: a checkpoint may not change them (refsim.checkpoint)
+    checkpoint_derived = ("m", "h", "rho0", "B", "gamma", "nu", "eps_a2", "f_core", "a_core", "members",
+                          "shear_correction", "rho_band", "cutoff", "kinds")
 
     def __init__(self, *, m: float, h: float, rho0: float, B: float, nu: float, gamma: float = 7.0,
                  eps_a2: float = 0.0, f_core: float = 0.0, a_core: float = 0.0,
