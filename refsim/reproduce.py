@@ -8,7 +8,9 @@ second figure reuses the runs of the first.  The sizes live in :data:`PRESETS` o
 from __future__ import annotations
 
 import csv
+import glob
 import io
+import json
 import math
 import sys
 from pathlib import Path
@@ -263,15 +265,47 @@ def resolution_folder(out, method, n) -> Path:
     return Path(out) / f"{method}_N{n}"
 
 
-def resolution_folders(out, method, n) -> list:
+def resolution_folders(out, method, n, skipped=None) -> list:
     """Every sweep folder of one (method, N) point that holds a ``sweep.json``: the study's own
     :func:`resolution_folder` and the extra sweeps beside it, ``DIR/<method>_N<N>_<name>`` (e.g. runs
     of other seeds, or runs started from a measured ``start_mu_rel``, which cannot share a sweep with
     the default start); their runs are pooled by concentration, so a c = 0 reference in one serves
-    the disks of another."""
+    the disks of another.  A folder counts by its ``sweep.json``, not by its name: one whose plan
+    has not this method and N, or that cannot be read, is left out (with a list ``skipped``, a
+    note for each is appended to it)."""
     base = resolution_folder(out, method, n)
-    extra = sorted(q for q in Path(out).glob(f"{base.name}_*") if q.is_dir())
-    return [q for q in [base, *extra] if (q / _sweep.SWEEP_FILE).exists()]
+    extra = sorted(q for q in Path(out).glob(f"{glob.escape(base.name)}_*") if q.is_dir() and not q.is_symlink())
+    found = []
+    for q in [base, *extra]:
+        if not (q / _sweep.SWEEP_FILE).exists():
+            continue
+        try:
+            spec = _sweep.read_sweep(q)
+        except SceneError as exc:
+            why = f"not a readable sweep ({exc})"
+        else:
+            if method in spec["methods"] and n in spec["particles"]:
+                found.append(q)
+                continue
+            why = (f"its {_sweep.SWEEP_FILE} is a sweep of {', '.join(map(str, spec['methods']))} at N = "
+                   f"{', '.join(map(str, spec['particles']))}, not {method} at N = {n}")
+        if skipped is not None:
+            skipped.append(f"{q} left out of {method} N = {n}: {why}")
+    return found
+
+
+def resolution_items(out, method, n, skipped=None) -> list:
+    """The runs of one (method, N) point from its :func:`resolution_folders`: only those of this method
+    and N, each run once (the same scene in two folders is one run)."""
+    items, seen = [], set()
+    for f in resolution_folders(out, method, n, skipped):
+        for kw, res in _sweep.results(f):
+            key = json.dumps(kw, sort_keys=True, default=str)
+            if kw["method"] != method or kw["n_particles"] != n or key in seen:
+                continue
+            seen.add(key)
+            items.append((kw, res))
+    return items
 
 
 def _starts(scenes) -> str:
@@ -320,7 +354,10 @@ def fig7_resolution(p, out, existing=False, stream=None, **executor):
                     if failures is None:
                         raise
                     failures.append(exc)
-            items = [item for f in resolution_folders(out, m, n) for item in _sweep.results(f)]
+            skipped: list = []
+            items = resolution_items(out, m, n, skipped)
+            for note in skipped:
+                print(f"note: {note}", file=stream)
             done = [(kw, r) for kw, r in items if r is not None]
             if not done:
                 continue

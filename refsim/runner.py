@@ -593,7 +593,8 @@ class RunInterrupted(KeyboardInterrupt):
         import signal as _signal
         self.signum, self.step, self.folder = int(signum), int(step), folder
         name = _signal.Signals(self.signum).name
-        where = (f"checkpoint written: continue with `refsim run --resume {folder}`" if folder is not None
+        import shlex
+        where = (f"checkpoint written: continue with `refsim run --resume {shlex.quote(str(folder))}`" if folder is not None
                  else "no output folder, nothing kept")
         super().__init__(f"{name} at step {step}: {where}")
 

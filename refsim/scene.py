@@ -157,6 +157,11 @@ def _num(name, v, lo=None, hi=None, *, integer=False, lo_open=False, optional=Fa
     return int(v) if integer else float(v)
 
 
+#: the smallest body force a scene may ask for (a decade below PD's default at the largest N, 8.6e-7):
+#: far smaller forces drive a flow lost in rounding noise (1e-300 gave SPH mu_eff = 5.7e-266)
+MIN_BODY_FORCE = 1e-8
+
+
 def validate(scene: Scene, methods=None) -> Scene:
     """Check every field of ``scene``; return a normalised copy or raise :class:`SceneError`.
 
@@ -176,7 +181,9 @@ def validate(scene: Scene, methods=None) -> Scene:
         rtol=_num("rtol", s.rtol, 1e-4, 0.5),
         max_time=_num("max_time", s.max_time, 0.0, 1e9, lo_open=True, optional=True),
         profile_every=_num("profile_every", s.profile_every, 1, 10**9, integer=True, optional=True),
-        body_force=_num("body_force", s.body_force, 0.0, 1.0, optional=True),
+        body_force=_num("body_force", s.body_force, MIN_BODY_FORCE, 1.0, optional=True,
+                        allowed=f"a number in [{MIN_BODY_FORCE:g}, 1] (a smaller force drives a flow lost in the "
+                        "rounding noise of the velocities: mu_eff would be noise)"),
         dt=_num("dt", s.dt, 0.0, 100.0, lo_open=True, optional=True),
         dt_factor=_num("dt_factor", s.dt_factor, 0.0, 1.0, lo_open=True, optional=True),
         radius_ratio=_num("radius_ratio", s.radius_ratio, 0.0, 0.25, lo_open=True),
@@ -203,6 +210,9 @@ def validate(scene: Scene, methods=None) -> Scene:
         raise SceneError("dt_factor", s.dt_factor, "give dt or dt_factor, not both")
     if s.transient not in TRANSIENTS:
         raise SceneError("transient", s.transient, f"one of {', '.join(TRANSIENTS)}")
+    if s.transient == "measured" and (s.steps is not None or s.time is not None):
+        raise SceneError("transient", s.transient, "measured only for a run until steady (a run of fixed steps "
+                         "or time averages its whole length: leave out steps and time, or the transient)")
     if s.init not in INITS:
         raise SceneError("init", s.init, f"one of {', '.join(INITS)}")
     if s.viscosity_model not in ("fit34", "einstein"):

@@ -437,3 +437,191 @@ def test_a_manifest_over_its_cap_is_refused_before_it_is_parsed(tmp_path, capsys
     assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
     err = capsys.readouterr().err
     assert _one_line(err) and "manifest" in err and "1000" in err
+
+
+# ------------------------------------------------------------------ more silently wrong answers
+@pytest.mark.parametrize("g", ["0", "1e-300", "1e-9"])
+def test_a_body_force_lost_in_rounding_noise_is_refused(tmp_path, capsys, g):
+    assert main(["run", "--method", "sph", "--body-force", g, "--steps", "5", "--quiet", "--no-plot",
+                 "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and "body_force" in err and not (tmp_path / "r" / "result.json").exists()
+    with pytest.raises(refsim.SceneError, match="body_force"):
+        sw.define_sweep(["analytic"], [0.0], 1, body_forces=[float(g)])
+    refsim.make_scene(method="pd", body_force=1e-8)          # the floor itself is allowed
+
+
+def test_a_measured_transient_with_fixed_steps_is_refused_not_ignored(tmp_path, capsys):
+    for extra in (["--steps", "10"], ["--time", "1"]):
+        assert main(["run", "--method", "analytic", "--transient", "measured", *extra, "--quiet", "--no-plot",
+                     "--out", str(tmp_path / "r")]) == 2
+        err = capsys.readouterr().err
+        assert _one_line(err) and "transient" in err
+    refsim.make_scene(method="pd", transient="measured")     # until steady: fine
+
+
+def test_fig7_existing_pools_folders_by_their_sweep_json_not_their_name(tmp_path, monkeypatch, capsys):
+    import csv
+    import shutil
+    from refsim import registry, reproduce
+    from test_resolution import _Coarse
+    monkeypatch.setitem(reproduce.PRESETS, "resolution",
+                        {**reproduce.PRESETS["resolution"], "methods": ["coarse"],
+                         "resolution_particles": {"coarse": [1600, 3600]}})
+    plugin = _Coarse()
+    registry.register(plugin, name="test-coarse-hostile")
+    try:
+        assert main(["reproduce", "fig7", "--resolution", "--workers", "1", "--out", str(tmp_path)]) == 0
+        rows = list(csv.DictReader(open(tmp_path / "fig7_resolution.csv")))
+        shutil.copytree(tmp_path / "coarse_N3600", tmp_path / "coarse_N1600_x")      # N = 3600 runs, named 1600
+        assert _sweep(tmp_path / "coarse_N1600_y", "--particles", "1600") == 0        # another method's sweep
+        capsys.readouterr()
+        assert main(["reproduce", "fig7", "--resolution", "--existing", "--out", str(tmp_path)]) == 0
+        cap = capsys.readouterr()
+        assert "coarse_N1600_x left out" in cap.out and "coarse_N1600_y left out" in cap.out
+        assert list(csv.DictReader(open(tmp_path / "fig7_resolution.csv"))) == rows
+    finally:
+        registry.unregister(plugin)
+
+
+def test_a_stopped_runs_advice_is_shell_quoted():
+    import shlex
+    import signal
+    from refsim.runner import RunInterrupted
+    folder = Path("sw q ~") / "run"
+    assert f"refsim run --resume {shlex.quote(str(folder))}" in str(RunInterrupted(signal.SIGTERM, 5, folder))
+
+
+# ------------------------------------------------------------------ the hostile folder (Hypothesis)
+from hypothesis import HealthCheck, given, settings, strategies as st   # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def templates(tmp_path_factory):
+    """A finished analytic sweep, a finished analytic run and a stopped PD run (its checkpoint), made
+    once; each example damages a fresh copy."""
+    root = tmp_path_factory.mktemp("templates")
+    assert _sweep(root / "sweep") == 0
+    assert main(["run", "--method", "analytic", "--quiet", "--no-plot", "--out", str(root / "run")]) == 0
+    _pd_checkpoint(root / "pd")
+    return root
+
+
+#: the files of a folder an example may damage, relative to the folder copy's root
+TARGETS = ["sweep/sweep.json", "sweep/runs", "sweep/runs/analytic_c0.1_N2500_gdef_s1",
+           "sweep/runs/analytic_c0.1_N2500_gdef_s1/result.json", "sweep/runs/analytic_c0_N2500_gdef_s0/arrays.npz",
+           "sweep/summary.csv", "run/result.json", "run/arrays.npz", "pd/run/checkpoint.npz", "pd/run"]
+JUNK = st.one_of(st.none(), st.booleans(), st.integers(-2 ** 70, 2 ** 70), st.floats(allow_nan=False),
+                 st.text(max_size=20), st.just(1e308), st.just(-1e308),
+                 st.lists(st.integers(0, 3), max_size=4), st.just({"nested": [[[[[]]]]]}))
+DAMAGE = st.one_of(
+    st.tuples(st.just("delete")), st.tuples(st.just("fifo")), st.tuples(st.just("dev-zero")),
+    st.tuples(st.just("link-out-file")), st.tuples(st.just("link-out-dir")), st.tuples(st.just("dir")),
+    st.tuples(st.just("truncate"), st.integers(0, 400)), st.tuples(st.just("bytes"), st.binary(max_size=200)),
+    st.tuples(st.just("nest"), st.integers(50, 200_000)),
+    st.tuples(st.just("json"), st.text("abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12), JUNK),
+    st.tuples(st.just("json-known"), st.sampled_from(["mu_eff", "v_av", "f_p", "channel_width", "scene", "seed",
+                                                      "plan", "runs", "concentration", "series"]), JUNK),
+)
+
+
+def _damage(root: Path, target: str, how: tuple, precious: Path) -> None:
+    import shutil
+    p = root / target
+    kind = how[0]
+    if not (p.parent.is_dir() and not p.parent.is_symlink()):   # an earlier damage took its folder
+        return
+    regular = p.is_file() and not p.is_symlink()            # never open an earlier example's FIFO here
+    if kind in ("json", "json-known"):
+        if not regular:
+            return
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return
+        if isinstance(d, dict):
+            d[how[1]] = how[2]
+            if how[1] in ("plan", "runs") and isinstance(d.get("plan"), dict):
+                d["plan"][how[1]] = how[2]
+            p.write_text(json.dumps(d))
+        return
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p)
+    elif p.exists() or p.is_symlink():
+        if kind == "truncate":
+            if regular:
+                p.write_bytes(p.read_bytes()[: how[1]])
+            return
+        p.unlink()
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "dev-zero":
+        p.symlink_to("/dev/zero")
+    elif kind == "link-out-file":
+        p.symlink_to(precious / "notes.txt")
+    elif kind == "link-out-dir":
+        p.symlink_to(precious / "analytic_c0_N2500_gdef_s0")
+    elif kind == "dir":
+        p.mkdir()
+    elif kind == "bytes":
+        p.write_bytes(how[1])
+    elif kind == "nest":
+        p.write_text('{"plan": ' + _nest(how[1]) + "}")
+
+
+VERBS = [["fit", "{sweep}"], ["fit", "{sweep}", "--export", "{exports}/c.json"], ["plot", "{sweep}", "--summary-only"],
+         ["plot", "{run}"], [*SWEEP, "--out", "{sweep}"], ["run", "--resume", "{pd}", "--quiet", "--no-plot"],
+         ["run", "--method", "analytic", "--quiet", "--no-plot", "--out", "{run}"]]
+
+
+def _hostile_folder(tmp_path_factory, templates, capsys, damages, verb):
+    import shutil
+    base = tmp_path_factory.mktemp("hostile")
+    precious = _sentinel(base)
+    root = base / "copy"
+    shutil.copytree(templates, root, symlinks=True)
+    (base / "exports").mkdir()
+    for target, how in damages:
+        _damage(root, target, how, precious)
+    before = _tree(precious)
+    argv = [a.format(sweep=root / "sweep", run=root / "run", pd=root / "pd" / "run", exports=base / "exports")
+            for a in VERBS[verb]]
+    capsys.readouterr()
+    t0 = time.monotonic()
+    import faulthandler
+    faulthandler.dump_traceback_later(120, exit=True, file=sys.__stderr__)     # a hang fails the test run, with its stack
+    try:
+        rc = main(argv)
+    except SystemExit as exc:               # argparse: exit 2 with its usage lines
+        rc = exc.code
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    cap = capsys.readouterr()
+    assert rc in (0, 1, 2), (argv, damages, rc)
+    assert "Traceback" not in cap.err, (argv, damages, cap.err)
+    if rc == 2:
+        assert _one_line(cap.err) and cap.err.startswith("refsim: error:"), (argv, damages, cap.err)
+    assert _tree(precious) == before, (argv, damages)
+    assert time.monotonic() - t0 < 60, (argv, damages)
+    shutil.rmtree(base, ignore_errors=True)
+
+
+HOSTILE = dict(damages=st.lists(st.tuples(st.sampled_from(TARGETS), DAMAGE), min_size=1, max_size=3),
+               verb=st.integers(0, len(VERBS) - 1))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(**HOSTILE)
+def test_a_hostile_folder_gets_the_answer_or_one_line_never_a_traceback_or_a_write_outside(
+        tmp_path_factory, templates, capsys, damages, verb):
+    _hostile_folder(tmp_path_factory, templates, capsys, damages, verb)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("REFSIM_HOSTILE_EXAMPLES", "1000")), deadline=None,
+          suppress_health_check=list(HealthCheck))
+@given(**HOSTILE)
+def test_a_hostile_folder_many_examples(tmp_path_factory, templates, capsys, damages, verb):
+    """The suite above over many more examples (CI's slow part; REFSIM_HOSTILE_EXAMPLES=10000 for the
+    issue's full count)."""
+    _hostile_folder(tmp_path_factory, templates, capsys, damages, verb)

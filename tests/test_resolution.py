@@ -67,8 +67,9 @@ class CoarseMethod(AnalyticMethod):
         ra = scene.radius_ratio * round(math.sqrt(scene.n_particles))
         if scene.concentration > 0:
             z = np.random.default_rng([scene.seed, scene.n_particles, round(scene.concentration * 1e6)]).standard_normal()
-            res.mu_eff *= (1 + B_COARSE * scene.concentration / 0.3 / ra / theory.fit34(scene.concentration)) \
-                * (1 + 0.02 * z)
+            k = (1 + B_COARSE * scene.concentration / 0.3 / ra / theory.fit34(scene.concentration)) * (1 + 0.02 * z)
+            res.mu_eff *= k
+            res.v_av /= k          # mu_eff = f_p w^2 / (12 v_av) (12) still holds: refsim checks it on read
         res.wall_seconds, res.cpu_seconds = 100.0 + scene.seed + ra, 50.0 + scene.seed   # a cost to add up
         res.mu_eff_stderr = (0.004 if scene.concentration > 0 else 0.003) * res.mu_eff     # a run's own error
         if out is not None:
