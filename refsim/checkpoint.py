@@ -45,6 +45,7 @@ import hashlib
 import io
 import json
 import math
+import os
 import re
 import types
 import zipfile
@@ -340,14 +341,21 @@ def read(path) -> Checkpoint:
 
 
 def _read(path: Path) -> Checkpoint:
-    try:
-        size = path.stat().st_size
+    from .storage import open_regular
+    try:                       # a regular file only: a FIFO would hang, a device never end
+        fh = open_regular(path, None, "checkpoint")
     except OSError as exc:
         raise CheckpointError(path, f"cannot be read ({exc.strerror or exc})") from None
+    with fh:
+        return _read_open(path, fh)
+
+
+def _read_open(path: Path, fh) -> Checkpoint:
+    size = os.fstat(fh.fileno()).st_size
     if size == 0:
         raise CheckpointError(path, "the file is empty (a write was interrupted?); start the run again")
     try:
-        zf = zipfile.ZipFile(path)
+        zf = zipfile.ZipFile(fh)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError) as exc:
         raise CheckpointError(path, f"not a refsim checkpoint ({exc})") from None
     with zf:

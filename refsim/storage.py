@@ -59,10 +59,11 @@ MAX_JSON_BYTES = 64 * 2 ** 20
 MAX_NPZ_BYTES = 4 * 2 ** 30
 
 
-def read_regular(path, limit: int, what: str = "file") -> bytes:
-    """The bytes of the regular file ``path`` (a link to one is followed), at most ``limit`` of them.
-    Opened without blocking, so a FIFO never hangs; a FIFO, a device (``/dev/zero``), a folder or a file
-    over ``limit`` bytes is an :class:`OSError` saying so, before anything is read."""
+def open_regular(path, limit: int | None = None, what: str = "file"):
+    """``path`` opened for reading as a binary file object, if it is a regular file (a link to one is
+    followed) of at most ``limit`` bytes (None: any size).  Opened without blocking, so a FIFO never
+    hangs; a FIFO, a device (``/dev/zero``), a folder or a bigger file is an :class:`OSError` saying
+    so, before anything is read."""
     path = Path(path)
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     try:
@@ -71,21 +72,22 @@ def read_regular(path, limit: int, what: str = "file") -> bytes:
             kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a folder" if stat.S_ISDIR(st.st_mode)
                     else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "not a regular file")
             raise OSError(f"{path} is {kind}, not a regular {what}")
-        if st.st_size > limit:
+        if limit is not None and st.st_size > limit:
             raise OSError(f"{path} has {st.st_size} bytes, more than the {limit} a {what} may have")
-        chunks, left = [], limit + 1
-        while left > 0:
-            b = os.read(fd, min(left, 1 << 20))
-            if not b:
-                break
-            chunks.append(b)
-            left -= len(b)
-        data = b"".join(chunks)
-        if len(data) > limit:
-            raise OSError(f"{path} grew past the {limit} bytes a {what} may have")
-        return data
-    finally:
+        return os.fdopen(fd, "rb")
+    except BaseException:
         os.close(fd)
+        raise
+
+
+def read_regular(path, limit: int, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them (:func:`open_regular`: no FIFO,
+    device, folder or bigger file; a file that grows past ``limit`` while read is refused too)."""
+    with open_regular(path, limit, what) as fh:
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise OSError(f"{path} grew past the {limit} bytes a {what} may have")
+    return data
 
 
 def _no_duplicates(pairs):

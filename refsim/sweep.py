@@ -213,12 +213,24 @@ def check_folder(out, spec, overwrite=False) -> None:
 # --------------------------------------------------------------------------- one run
 def load_done(folder, scene: dict):
     """The saved :class:`refsim.Result` in ``folder`` if it is whole and of ``scene``, else None."""
+    return _load_done(folder, scene)[0]
+
+
+def _load_done(folder, scene: dict):
+    """``(Result or None, why)``: :func:`load_done` and, for a run folder holding a ``result.json``
+    that is not used, why (None when there is simply no result yet)."""
     from .result import Result
+    folder = Path(folder)
+    if folder.is_symlink():
+        return None, "a symbolic link, not a run folder of the sweep"
     try:
         res = Result.load(folder)
-    except Exception:  # missing, truncated, unreadable: not done
-        return None
-    return res if saved_scene(res.scene) == saved_scene(scene) else None
+    except Exception as exc:  # missing, truncated, unreadable: not done  # noqa: BLE001
+        there = (folder / "result.json").exists() or (folder / "result.json").is_symlink()
+        return None, (f"unreadable ({type(exc).__name__}: {exc})" if there else None)
+    if saved_scene(res.scene) != saved_scene(scene):
+        return None, "a result of another scene"
+    return res, None
 
 
 def check_run_folder(folder) -> None:
@@ -554,14 +566,17 @@ def physical_problem(res):
 
 def results(out, spec=None, dropped=None) -> list:
     """``[(scene_kwargs, Result or None)]`` of every run of the sweep in ``out``, in spec order.  A finished
-    run whose numbers are not physical (:func:`physical_problem`) counts as not finished (None); with a list
-    ``dropped``, ``"runs/<key>: <why>"`` is appended to it for each."""
+    run whose numbers are not physical (:func:`physical_problem`), whose ``result.json`` cannot be read or is
+    of another scene, or whose folder is a symbolic link counts as not finished (None); with a list
+    ``dropped``, ``"runs/<key>: <why>"`` is appended to it for each.  A ``runs`` that is a link is refused
+    (:func:`check_runs_folder`)."""
     spec = spec or read_sweep(out)
+    check_runs_folder(out)               # runs read from a linked folder are not the sweep's
     items = []
     for kw in sweep_scenes(spec):
         key = run_key(kw["method"], kw["concentration"], kw["n_particles"], kw["body_force"], kw["seed"])
-        res = load_done(Path(out) / RUNS_DIR / key, _scene_dict(kw))
-        why = physical_problem(res) if res is not None else None
+        res, why = _load_done(Path(out) / RUNS_DIR / key, _scene_dict(kw))
+        why = physical_problem(res) if res is not None else why
         if why is not None:
             if dropped is not None:
                 dropped.append(f"{RUNS_DIR}/{key}: {why}")

@@ -92,8 +92,8 @@ def test_plot_does_not_draw_into_a_linked_run_folder_or_runs(tmp_path, capsys):
     run.symlink_to(elsewhere)
     before = _tree(elsewhere)
     capsys.readouterr()
-    assert main(["plot", str(out)]) == 1
-    assert "symbolic link" in capsys.readouterr().out
+    assert main(["plot", str(out)]) == 0            # left out, said so, not drawn into
+    assert f"left out runs/{run.name}: a symbolic link" in capsys.readouterr().out
     assert _tree(elsewhere) == before
     # the whole runs folder a link: refused before anything is drawn
     shutil.move(str(out / "runs"), str(tmp_path / "runs2"))
@@ -513,7 +513,7 @@ TARGETS = ["sweep/sweep.json", "sweep/runs", "sweep/runs/analytic_c0.1_N2500_gde
            "sweep/summary.csv", "run/result.json", "run/arrays.npz", "pd/run/checkpoint.npz", "pd/run"]
 JUNK = st.one_of(st.none(), st.booleans(), st.integers(-2 ** 70, 2 ** 70), st.floats(allow_nan=False),
                  st.text(max_size=20), st.just(1e308), st.just(-1e308),
-                 st.lists(st.integers(0, 3), max_size=4), st.just({"nested": [[[[[]]]]]}))
+                 st.lists(st.integers(0, 3), max_size=4), st.builds(lambda: {"nested": [[[[[]]]]]}))
 DAMAGE = st.one_of(
     st.tuples(st.just("delete")), st.tuples(st.just("fifo")), st.tuples(st.just("dev-zero")),
     st.tuples(st.just("link-out-file")), st.tuples(st.just("link-out-dir")), st.tuples(st.just("dir")),
@@ -540,9 +540,10 @@ def _damage(root: Path, target: str, how: tuple, precious: Path) -> None:
         except (OSError, ValueError):
             return
         if isinstance(d, dict):
-            d[how[1]] = how[2]
-            if how[1] in ("plan", "runs") and isinstance(d.get("plan"), dict):
-                d["plan"][how[1]] = how[2]
+            import copy
+            if how[1] == "runs" and isinstance(d.get("plan"), dict):      # sweep.json: a list of its plan
+                d["plan"]["seeds"] = copy.deepcopy(how[2])
+            d[how[1]] = copy.deepcopy(how[2])
             p.write_text(json.dumps(d))
         return
     if p.is_dir() and not p.is_symlink():
@@ -625,3 +626,39 @@ def test_a_hostile_folder_many_examples(tmp_path_factory, templates, capsys, dam
     """The suite above over many more examples (CI's slow part; REFSIM_HOSTILE_EXAMPLES=10000 for the
     issue's full count)."""
     _hostile_folder(tmp_path_factory, templates, capsys, damages, verb)
+
+
+def test_fit_tells_of_unreadable_or_linked_runs_and_reads_no_runs_folder_elsewhere(tmp_path, capsys):
+    import shutil
+    out = tmp_path / "s"
+    assert _sweep(out) == 0
+    bad = _result_file(out, 0.1, 1)
+    bad.write_text("{not json")
+    linked = _result_file(out, 0.1, 0).parent
+    shutil.copytree(linked, tmp_path / "elsewhere")
+    shutil.rmtree(linked)
+    linked.symlink_to(tmp_path / "elsewhere")
+    capsys.readouterr()
+    assert main(["fit", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "left out runs/analytic_c0.1_N2500_gdef_s1: unreadable" in err
+    assert "left out runs/analytic_c0.1_N2500_gdef_s0: a symbolic link" in err
+    shutil.move(str(out / "runs"), str(tmp_path / "runs2"))
+    (out / "runs").symlink_to(tmp_path / "runs2")
+    assert main(["fit", str(out)]) == 2
+    assert _one_line(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev-zero"])
+def test_a_checkpoint_that_is_a_fifo_or_a_device_is_named_as_such(tmp_path, capsys, kind):
+    from refsim.runner import CHECKPOINT
+    out = _pd_checkpoint(tmp_path)
+    (out / CHECKPOINT).unlink()
+    if kind == "fifo":
+        os.mkfifo(out / CHECKPOINT)
+    else:
+        (out / CHECKPOINT).symlink_to("/dev/zero")
+    capsys.readouterr()
+    assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and ("a FIFO" if kind == "fifo" else "a device") in err

@@ -43,12 +43,12 @@ def cmd_plot(a) -> int:
 def _plot_sweep(folder: Path, summary_only: bool) -> int:
     """relative_viscosity.png from the runs of the sweep (the summary recomputed from them, as the sweep
     writes it; a summary.csv found there is not read), and run.png in each finished run's folder.  A
-    ``runs`` that is a symbolic link is refused; a run folder that is one is not drawn into."""
+    ``runs`` that is a symbolic link is refused; a run folder that is one is left out (a note), never drawn
+    into."""
     from .. import plots
     from .. import sweep as sw
     from ..summary import summary_rows
     spec = sw.read_sweep(folder)
-    sw.check_runs_folder(folder)
     dropped: list = []
     items = sw.results(folder, spec, dropped)
     for n in sw.dropped_notes(dropped):
@@ -79,11 +79,7 @@ def _plot_sweep(folder: Path, summary_only: bool) -> int:
             if res is None:
                 continue
             run = folder / sw.RUNS_DIR / sw.run_key(kw["method"], kw["concentration"], kw["n_particles"],
-                                                   kw["body_force"], kw["seed"])
-            if run.is_symlink():
-                _say(f"not drawn: {run} is a symbolic link, not a run folder of the sweep")
-                failed += 1
-                continue
+                                                   kw["body_force"], kw["seed"])    # never a link: results()
             if draw_run(res, run) is None:
                 failed += 1
             else:
