@@ -246,10 +246,17 @@ def check_run_folder(folder) -> None:
                          "same command again")
 
 
-def check_runs_folder(out) -> None:
+def check_runs_folder(out, writing=False) -> None:
     """Before any work: ``out/runs`` must be missing or a real folder.  A symbolic link (or a file) there
     would make the sweep write its runs into, and delete run folders from, a place that is not the
-    sweep's: refused (:class:`SceneError`, exit 2) with the path to delete."""
+    sweep's: refused (:class:`SceneError`, exit 2) with the path to delete.  ``writing``: the sweep will
+    write ``sweep.json`` and ``summary.csv``, so neither may be a folder."""
+    if writing:
+        for name in (SWEEP_FILE, SUMMARY_FILE):
+            p = Path(out) / name
+            if p.is_dir() and not p.is_symlink():
+                raise SceneError("out", str(out), f"a sweep folder whose {name} is a file, not a folder: delete it "
+                                 f"(rm -r {shlex.quote(str(p))}) and run the same command again")
     runs = Path(out) / RUNS_DIR
     if runs.is_symlink() or (runs.exists() and not runs.is_dir()):
         what = f"a symbolic link to {os.readlink(runs)}" if runs.is_symlink() else "a file"
@@ -431,7 +438,7 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
                      seed_start=seed_start, notes=notes, **fields)
     out = as_path(out, "out")
     check_folder(out, spec, overwrite)
-    check_runs_folder(out)
+    check_runs_folder(out, writing=True)
     say = _printer(progress)
     for n in notes:
         say(f"note: {n}")

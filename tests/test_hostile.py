@@ -537,7 +537,7 @@ def _damage(root: Path, target: str, how: tuple, precious: Path) -> None:
             return
         try:
             d = json.loads(p.read_text())
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             return
         if isinstance(d, dict):
             import copy
@@ -662,3 +662,18 @@ def test_a_checkpoint_that_is_a_fifo_or_a_device_is_named_as_such(tmp_path, caps
     assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 2
     err = capsys.readouterr().err
     assert _one_line(err) and ("a FIFO" if kind == "fifo" else "a device") in err
+
+
+@pytest.mark.parametrize("name", ["summary.csv", "sweep.json"])
+def test_a_sweep_whose_summary_or_spec_is_a_folder_is_refused_before_any_work(tmp_path, capsys, name):
+    """Found by the hostile-folder suite: a folder named summary.csv gave a traceback after every run."""
+    import shutil
+    out = tmp_path / "s"
+    assert _sweep(out) == 0
+    shutil.rmtree(out / "runs")
+    (out / name).unlink()
+    (out / name).mkdir()
+    capsys.readouterr()
+    assert _sweep(out, "--overwrite") == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and name in err and not (out / "runs").exists()
