@@ -55,10 +55,14 @@ def _as_list(name, values, conv, what):
     if values is None or isinstance(values, (str, int, float)):
         values = [values]
     try:
-        size = len(values)
-    except TypeError:
-        size = None
-    if size is not None and size > MAX_LIST:   # bounded before a value is converted
+        size = str(len(values))
+    except TypeError:                          # an iterator: at most one value past the bound is taken
+        try:
+            values = list(itertools.islice(values, MAX_LIST + 1))
+        except TypeError:
+            raise SceneError(name, values, what) from None
+        size = f"more than {MAX_LIST}"
+    if len(values) > MAX_LIST:                 # bounded before a value is converted
         raise SceneError(name, f"a list of {size} values", f"{what}; at most {MAX_LIST} values")
     try:
         out = [conv(v) for v in values]

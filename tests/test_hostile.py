@@ -174,6 +174,8 @@ def test_an_explicit_seed_list_is_bounded(tmp_path, capsys):
     t0 = time.monotonic()
     with pytest.raises(refsim.SceneError, match="seeds"):
         sw.define_sweep(["analytic"], [0.0], list(range(200_000)))
+    with pytest.raises(refsim.SceneError, match="seeds"):         # an endless iterator too
+        sw.define_sweep(["analytic"], [0.0], __import__("itertools").count())
     with pytest.raises(refsim.SceneError, match="runs"):
         sw.define_sweep(["analytic"], [round(0.001 * k, 3) for k in range(500)], list(range(500)))
     out = tmp_path / "s"
@@ -289,14 +291,9 @@ PD_TINY = dict(method="pd", concentration=0.0, n_particles=400, seed=3, steps=20
 
 
 def _pd_checkpoint(tmp_path, steps=100) -> Path:
-    from refsim import runner
-    from refsim.registry import get_method
-    sc = refsim.make_scene(**PD_TINY)
-    run = runner.start_run(get_method(sc.method), sc)
-    run.sim.run(steps)
-    out = tmp_path / "run"
-    run.save_checkpoint(out)
-    return out
+    """``tmp_path/run`` holding the checkpoint of a tiny PD run stopped after ``steps`` steps."""
+    from test_checkpoint import saved_checkpoint
+    return saved_checkpoint(tmp_path, kw=PD_TINY, steps=steps)
 
 
 def _edit_attr(suffix):
