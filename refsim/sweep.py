@@ -232,7 +232,11 @@ def _load_done(folder, scene: dict):
     except Exception as exc:  # missing, truncated, unreadable: not done  # noqa: BLE001
         there = (folder / "result.json").exists() or (folder / "result.json").is_symlink()
         return None, (f"unreadable ({type(exc).__name__}: {exc})" if there else None)
-    if saved_scene(res.scene) != saved_scene(scene):
+    try:
+        same = isinstance(res.scene, dict) and saved_scene(res.scene) == saved_scene(scene)
+    except (TypeError, ValueError, RecursionError):     # a scene of the wrong shape
+        same = False
+    if not same:
         return None, "a result of another scene"
     return res, None
 

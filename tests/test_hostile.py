@@ -674,3 +674,17 @@ def test_a_sweep_whose_summary_or_spec_is_a_folder_is_refused_before_any_work(tm
     assert _sweep(out, "--overwrite") == 2
     err = capsys.readouterr().err
     assert _one_line(err) and name in err and not (out / "runs").exists()
+
+
+@pytest.mark.parametrize("scene", [None, [1, 2], "pd", {"method": {"x": 1}}])
+def test_a_result_whose_scene_is_not_a_scene_is_left_out_not_a_traceback(tmp_path, capsys, scene):
+    """Found by the hostile-folder suite: ``"scene": null`` in one result.json was a TypeError in fit."""
+    out = tmp_path / "s"
+    assert _sweep(out) == 0
+    path = _result_file(out, 0.1, 1)
+    d = json.loads(path.read_text())
+    d["scene"] = scene
+    path.write_text(json.dumps(d))
+    capsys.readouterr()
+    assert main(["fit", str(out)]) == 0
+    assert "left out runs/analytic_c0.1_N2500_gdef_s1: a result of another scene" in capsys.readouterr().err
