@@ -14,8 +14,9 @@ def add_parser(sub) -> None:
                        description=(
                            "Draw the picture of a finished run: DIR/run.png (the profile against the "
                            "parabola (9) and its residual, v(t) with the steady window, the disks). For a "
-                           "sweep folder (holding sweep.json): DIR/relative_viscosity.png from summary.csv "
-                           "and run.png in every finished run folder."))
+                           "sweep folder (holding sweep.json): DIR/relative_viscosity.png from its runs (the "
+                           "summary recomputed, never a summary.csv as found) and run.png in every finished "
+                           "run folder."))
     p.add_argument("folder", metavar="DIR", help="a run folder (result.json) or a sweep folder (sweep.json)")
     p.add_argument("--summary-only", action="store_true", dest="summary_only",
                    help="sweep folder: only relative_viscosity.png, no run.png per run")
