@@ -350,6 +350,12 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
     write left behind are removed."""
     from .scene import SceneError
     out = writable_folder(out)
+    for name in RUN_FILES:               # a folder where refsim writes a file: the run's end would fail
+        p = out / name
+        if p.is_dir() and not p.is_symlink():
+            import shlex
+            raise SceneError("out", str(out), f"a run folder whose {name} is a file, not a folder: delete it "
+                             f"(rm -r {shlex.quote(str(p))}) and run the same command again")
     if not overwrite:
         own = {t.name for n in RUN_FILES for t in temp_files(out / n)}
         names = [p.name for p in out.iterdir() if p.name not in own]

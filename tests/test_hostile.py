@@ -688,3 +688,19 @@ def test_a_result_whose_scene_is_not_a_scene_is_left_out_not_a_traceback(tmp_pat
     capsys.readouterr()
     assert main(["fit", str(out)]) == 0
     assert "left out runs/analytic_c0.1_N2500_gdef_s1: a result of another scene" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["arrays.npz", "result.json", "run.png", "checkpoint.npz"])
+def test_run_out_with_a_folder_where_a_file_goes_is_refused_before_the_run(tmp_path, capsys, name):
+    """Found by the hostile-folder suite: a folder named arrays.npz failed the run at its end."""
+    out = tmp_path / "run"
+    assert main(["run", "--method", "analytic", "--quiet", "--no-plot", "--out", str(out)]) == 0
+    p = out / name
+    if p.exists():
+        p.unlink()
+    p.mkdir()
+    for extra in ([], ["--overwrite"]):
+        capsys.readouterr()
+        assert main(["run", "--method", "analytic", "--quiet", "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err
+        assert _one_line(err) and name in err
