@@ -597,8 +597,9 @@ def _hostile_folder(tmp_path_factory, templates, capsys, damages, verb):
     cap = capsys.readouterr()
     assert rc in (0, 1, 2), (argv, damages, rc)
     assert "Traceback" not in cap.err, (argv, damages, cap.err)
-    if rc == 2:
-        assert _one_line(cap.err) and cap.err.startswith("refsim: error:"), (argv, damages, cap.err)
+    if rc == 2:          # one error line (after any notes of runs left out on the way)
+        lines = [ln for ln in cap.err.splitlines() if not ln.startswith("note: ")]
+        assert len(lines) == 1 and lines[0].startswith("refsim: error:"), (argv, damages, cap.err)
     assert _tree(precious) == before, (argv, damages)
     assert time.monotonic() - t0 < 60, (argv, damages)
     shutil.rmtree(base, ignore_errors=True)
