@@ -564,7 +564,15 @@ MAX_MU_EFF = 1e6
 def physical_problem(res):
     """Why the result ``res`` cannot be a physical run (a text), or None: ``mu_eff``, ``v_av``, ``f_p`` and
     the channel width must be finite numbers > 0, ``mu_eff`` at most :data:`MAX_MU_EFF`, and ``mu_eff``
-    the (12) of the others, ``f_p w^2 / (12 v_av)``, to 1e-9 (what every refsim run writes)."""
+    the (12) of the others, ``f_p w^2 / (12 v_av)``, to 1e-9 (what every refsim run writes); every other
+    number of the result a number or null, ``parameters`` and ``profile`` tables."""
+    import dataclasses
+    for f in dataclasses.fields(res):
+        v = getattr(res, f.name, None)
+        if f.type in ("float", "int") and not (v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))):
+            return f"{f.name} = {_short_repr(v)} (a number expected)"
+        if f.type == "dict" and not isinstance(v, dict):
+            return f"{f.name} = {_short_repr(v)} (a table expected)"
     vals = {}
     for k in ("mu_eff", "v_av", "f_p", "channel_width"):
         v = getattr(res, k, None)
@@ -577,6 +585,11 @@ def physical_problem(res):
     if not math.isfinite(want) or abs(vals["mu_eff"] - want) > 1e-9 * want:
         return f"mu_eff = {vals['mu_eff']!r}, not f_p w^2 / (12 v_av) = {want!r} of its own numbers"
     return None
+
+
+def _short_repr(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def results(out, spec=None, dropped=None) -> list:

@@ -705,3 +705,18 @@ def test_run_out_with_a_folder_where_a_file_goes_is_refused_before_the_run(tmp_p
         assert main(["run", "--method", "analytic", "--quiet", "--out", str(out), *extra]) == 2
         err = capsys.readouterr().err
         assert _one_line(err) and name in err
+
+
+@pytest.mark.parametrize("key,value", [("concentration", ""), ("concentration", {"nested": [[]]}),
+                                       ("density", [1]), ("parabola_deviation", True), ("parameters", None)])
+def test_a_result_with_a_number_of_the_wrong_type_is_left_out_not_a_traceback(tmp_path, capsys, key, value):
+    """Found by the hostile-folder suite (1500 examples): ``"concentration": ""`` was a ValueError in fit."""
+    out = tmp_path / "s"
+    assert _sweep(out) == 0
+    path = _result_file(out, 0.1, 1)
+    d = json.loads(path.read_text())
+    d[key] = value
+    path.write_text(json.dumps(d))
+    capsys.readouterr()
+    assert main(["fit", str(out)]) == 0
+    assert f"left out runs/analytic_c0.1_N2500_gdef_s1: {key} = " in capsys.readouterr().err
