@@ -136,6 +136,8 @@ class SplineForce(ForceModel):
     #: the instance attribute ``kernel`` (:mod:`refsim.kernels`); the choice is not run state
     compiled_kernel = True
     checkpoint_transient = ("kernel",)
+    #: the force's parameters come from the scene: a checkpoint may not change them
+    checkpoint_derived = ("a", "f", "cutoff", "b", "kinds")
 
     def __init__(self, a: float, f: float, cutoff: float,
                  kinds=((FLUID, FLUID), (FLUID, WALL), (FLUID, PROPPANT), (PROPPANT, WALL))):

@@ -357,6 +357,8 @@ class NeighbourList:
     #: :func:`refsim.kernels.apply`; not run state
     kernel = None
     checkpoint_transient = ("kernel",)
+    #: from the scene (:mod:`refsim.checkpoint`): a checkpoint may not change them
+    checkpoint_derived = ("cutoff", "skin", "finder", "max_drift")
 
     def __init__(self, cutoff: float, skin: float, finder: str = "kdtree"):
         if cutoff <= 0 or skin < 0:
