@@ -87,7 +87,7 @@ def _radius_ratio(results, kws) -> float:
     return float(api.make_scene(**kws[0]).radius_ratio)
 
 
-def build(sweep_dir, fits=None, notes=None) -> dict:
+def build(sweep_dir, fits=None, notes=None, include_unfinished=False) -> dict:
     """The export document of the sweep in ``sweep_dir`` (``fits``: :func:`refsim.sweep.fit_sweep`'s
     answer, computed if not given).  Fits that could not be made are left out and told in ``notes``."""
     from .version import __version__
@@ -95,10 +95,10 @@ def build(sweep_dir, fits=None, notes=None) -> dict:
     notes = [] if notes is None else notes
     spec = sw.read_sweep(sweep_dir)
     if fits is None:
-        fits = sw.fit_sweep(sweep_dir)
+        fits = sw.fit_sweep(sweep_dir, include_unfinished=include_unfinished)
         notes.extend(sw.dropped_notes(fits.get("dropped", [])))
     items = sw.results(sweep_dir, spec)
-    rows = sw.summary_rows(items, with_body_force=True)
+    rows = sw.summary_rows(items, with_body_force=True, include_unfinished=include_unfinished)
     groups: dict = {}
     for kw, res in items:
         groups.setdefault((kw["method"], kw["n_particles"], kw["body_force"]), []).append((kw, res))
@@ -252,12 +252,12 @@ def to_csv(doc) -> str:
     return buf.getvalue()
 
 
-def export(sweep_dir, path, fits=None, notes=None) -> tuple[Path, Path]:
+def export(sweep_dir, path, fits=None, notes=None, include_unfinished=False) -> tuple[Path, Path]:
     """Write the correlation of the sweep in ``sweep_dir`` to ``path`` (JSON) and ``path`` with suffix
     ``.csv``, each atomically (the CSV first, so a whole JSON means both were written).  Returns both paths."""
     from .storage import atomic_write_bytes, atomic_write_json
     path = check_export_path(path)
-    doc = build(sweep_dir, fits=fits, notes=notes)
+    doc = build(sweep_dir, fits=fits, notes=notes, include_unfinished=include_unfinished)
     csv_path = path.with_suffix(".csv")
     atomic_write_bytes(csv_path, to_csv(doc).encode())
     atomic_write_json(path, doc)

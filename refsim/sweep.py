@@ -618,12 +618,14 @@ def dropped_notes(dropped) -> list:
     return [f"left out {d}; the other runs are used" for d in dropped]
 
 
-def summarize(out, say=None) -> list:
+def summarize(out, say=None, include_unfinished=False) -> list:
     """Read every run of the sweep in ``out`` back, write ``summary.csv`` atomically, return its rows
-    (:func:`refsim.summary.summary_rows`); ``say(text)`` hears of runs left out as not physical."""
+    (:func:`refsim.summary.summary_rows`: runs that reached max_time left out and counted unless
+    ``include_unfinished``); ``say(text)`` hears of runs left out as not physical."""
     spec = read_sweep(out)
     dropped: list = []
-    rows = summary_rows(results(out, spec, dropped), with_body_force=len(spec["body_forces"]) > 1)
+    rows = summary_rows(results(out, spec, dropped), with_body_force=len(spec["body_forces"]) > 1,
+                        include_unfinished=include_unfinished)
     write_csv(Path(out) / SUMMARY_FILE, rows)
     for n in dropped_notes(dropped):
         if say is not None:
@@ -631,12 +633,14 @@ def summarize(out, say=None) -> list:
     return rows
 
 
-def fit_sweep(out) -> dict:
+def fit_sweep(out, include_unfinished=False) -> dict:
     """The fits of ``refsim fit`` for the sweep in ``out`` (:func:`refsim.summary.fits`); ``"dropped"``
-    lists the finished runs left out as not physical (:func:`results`)."""
+    lists the finished runs left out as not physical (:func:`results`).  The cubic fit is through the
+    summary's means (runs that reached max_time left out unless ``include_unfinished``); the
+    seed-by-seed power-law fits weight every run by its own error."""
     spec = read_sweep(out)
     dropped: list = []
     items = results(out, spec, dropped)
-    res = fits(spec, summary_rows(items, with_body_force=True), items=items)
+    res = fits(spec, summary_rows(items, with_body_force=True, include_unfinished=include_unfinished), items=items)
     res["dropped"] = dropped
     return res

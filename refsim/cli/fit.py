@@ -18,6 +18,9 @@ def add_parser(sub) -> None:
     f.add_argument("sweep_dir", metavar="SWEEP_DIR")
     f.add_argument("--export", metavar="FILE.json", help="write the fitted correlation (JSON, plus FILE.csv) "
                    "for other codes; the folder must exist")
+    f.add_argument("--include-unfinished", action="store_true", dest="include_unfinished",
+                   help="keep runs that reached their time cap in the means the cubic is fitted to (default: "
+                        "left out and counted)")
     f.add_argument("--power-law", action="store_true", dest="power_law",
                    help="the rheology: n(c) and M(c) of (13) fitted seed by seed over the swept body forces, "
                         "with their 95%% intervals over seeds and the Peclet and Reynolds numbers of the points")
@@ -29,7 +32,7 @@ def cmd_fit(a) -> int:
     if export is not None:  # a bad target is refused before any fit
         from ..export import check_export_path
         check_export_path(export)
-    res = fit_sweep(a.sweep_dir)
+    res = fit_sweep(a.sweep_dir, include_unfinished=a.include_unfinished)
     from ..sweep import dropped_notes
     for n in dropped_notes(res.get("dropped", [])):
         print(f"note: {n}", file=sys.stderr)
@@ -54,7 +57,8 @@ def cmd_fit(a) -> int:
     if export is not None:
         from ..export import export as write_correlation
         notes: list = []
-        json_path, csv_path = write_correlation(a.sweep_dir, export, fits=res, notes=notes)
+        json_path, csv_path = write_correlation(a.sweep_dir, export, fits=res, notes=notes,
+                                                include_unfinished=a.include_unfinished)
         for n in notes:
             print(f"note: {n}", file=sys.stderr)
         print(f"wrote {json_path} and {csv_path} (load with refsim.load_correlation)")

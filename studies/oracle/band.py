@@ -64,6 +64,7 @@ def aggregate():
            "mesh_error: the mean extrapolation correction of one layout",
            "command": "python studies/oracle/band.py", "points": pts}
     out = HERE.parent.parent / "refsim" / "data" / "oracle_band.json"
+    out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")
 
