@@ -146,17 +146,22 @@ def check_layout(lay: Layout) -> None:
 
 
 def _packing_bound(R, w, L) -> int:
-    return int(L * (w - 2 * R + 2 * R) / (0.5 * math.sqrt(3.0) * (2 * R) ** 2)) + 1
+    """More disks of radius R than a hexagonal packing puts in L x w."""
+    return int(L * w / (0.5 * math.sqrt(3.0) * (2 * R) ** 2)) + 1
+
+
+def _pairs_within(c, reach, L) -> np.ndarray:
+    """The pairs (i < j) of centres ``c`` closer than ``reach`` (minimum image along the periodic x)."""
+    if len(c) < 2:
+        return np.zeros((0, 2), int)
+    from scipy.spatial import cKDTree
+    tree = cKDTree(np.column_stack([c[:, 0] % L, c[:, 1] - c[:, 1].min()]),
+                   boxsize=[L, float(np.ptp(c[:, 1])) + 2 * reach + 1.0])
+    return tree.query_pairs(reach * (1 - 1e-12), output_type="ndarray")
 
 
 def _overlap(c, R, L):
-    if len(c) < 2:
-        return None
-    from scipy.spatial import cKDTree
-    x = c[:, 0] % L
-    ymin = c[:, 1].min()
-    tree = cKDTree(np.column_stack([x, c[:, 1] - ymin]), boxsize=[L, float(np.ptp(c[:, 1])) + 4 * R + 1.0])
-    p = tree.query_pairs(2 * R * (1 - 1e-12), output_type="ndarray")
+    p = _pairs_within(c, 2 * R, L)
     return None if not len(p) else (int(p[0, 0]), int(p[0, 1]))
 
 
@@ -403,16 +408,10 @@ def clusters(lay: Layout, bond_gap: float | None = None, radius_offset: float = 
     if not (math.isfinite(delta) and 0 < lay.radius + delta < 0.5 * lay.width):
         raise SceneError("radius_offset", radius_offset, "a hydrodynamic radius R + delta in (0, w/2)")
     reach = max(2 * (lay.radius + delta), 2 * lay.radius + (0.0 if bond_gap is None else float(bond_gap)))
-    if n < 2:
-        return np.arange(n)
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-    c = lay.centres
-    tree = cKDTree(np.column_stack([c[:, 0] % lay.length, c[:, 1] - c[:, 1].min()]),
-                   boxsize=[lay.length, float(np.ptp(c[:, 1])) + 2 * reach + 1.0])
-    p = tree.query_pairs(reach * (1 - 1e-12), output_type="ndarray")
+    p = _pairs_within(lay.centres, reach, lay.length)
     if not len(p):
         return np.arange(n)
+    from scipy.sparse.csgraph import connected_components
     g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n))
     return connected_components(g, directed=False)[1]
 
