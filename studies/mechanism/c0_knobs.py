@@ -5,7 +5,8 @@ lose its Poiseuille flow at small driving?  One knob at a time, everything else 
     core_off   the core potential (20) switched off (f_core = 0)
     p_run      the run's mean pressure raised from 0 to 0.01 K (a background pressure)
     dt_paper   the paper's step 0.02 t* instead of the default (~0.074 t* at N = 1600)
-    disorder   fluid sites displaced by uniform +-0.25 a before the start (a glass, not a lattice)
+    disorder   fluid sites displaced by uniform +-0.25 a before the start (a glass, not a lattice;
+               the outer rows are clipped to their own height, off the walls)
 
 Each run: N = 1600 (R/a = 2), t = 2000, from the exact profile (9), at the body forces where the
 decay is largest.  Writes runs/<knob>_g<f>/result.json + arrays.npz (this folder's runs/ arrays are
@@ -52,7 +53,9 @@ class Knob(SPHMethod):
         if self.knob == "disorder":
             st, sph, par = sim.state, sim.forces[0], self.parameters(scene)
             fl = np.nonzero(st.kind == FLUID)[0]
+            lo, hi = st.x[fl, 1].min(), st.x[fl, 1].max()      # the outer rows stay off the walls
             st.x[fl] += rng.uniform(-0.25, 0.25, (len(fl), 2)) * par.a
+            st.x[fl, 1] = st.x[fl, 1].clip(lo, hi)
             sim.box.wrap(st.x)
             sim.refresh_masks()                    # drops the neighbour list: rebuilt at the new sites
             sim.compute_forces()
