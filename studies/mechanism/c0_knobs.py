@@ -6,7 +6,9 @@ lose its Poiseuille flow at small driving?  One knob at a time, everything else 
     p_run      the run's mean pressure raised from 0 to 0.01 K (a background pressure)
     dt_paper   the paper's step 0.02 t* instead of the default (~0.074 t* at N = 1600)
     disorder   fluid sites displaced by uniform +-0.25 a before the start (a glass, not a lattice;
-               the outer rows are clipped to their own height, off the walls)
+               the two outer rows at each wall stay on their sites: jittered, they crossed the walls)
+    soft, stiff  the equation of state's stiffness K = gamma B halved / doubled (sound speed / sqrt 2,
+               * sqrt 2): a stress of the particle structure scales with K, a viscous one does not
 
 Each run: N = 1600 (R/a = 2), t = 2000, from the exact profile (9), at the body forces where the
 decay is largest.  Writes runs/<knob>_g<f>/result.json + arrays.npz (this folder's runs/ arrays are
@@ -16,6 +18,7 @@ not committed) and c0_knobs.csv: v_com(t) over its start value (the Newtonian v_
 """
 import csv
 import json
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -46,6 +49,10 @@ class Knob(SPHMethod):
             par = replace(par, f_core=0.0)
         elif self.knob == "p_run":
             par = replace(par, p_run=0.01 * par.K)
+        elif self.knob in ("soft", "stiff"):
+            s = 0.5 if self.knob == "soft" else 2.0
+            par = replace(par, B=s * par.B, K=s * par.K, v_s=math.sqrt(s) * par.v_s, p_target=s * par.p_target,
+                          p_run=s * par.p_run)
         return par
 
     def build(self, scene, rng):
@@ -53,9 +60,9 @@ class Knob(SPHMethod):
         if self.knob == "disorder":
             st, sph, par = sim.state, sim.forces[0], self.parameters(scene)
             fl = np.nonzero(st.kind == FLUID)[0]
-            lo, hi = st.x[fl, 1].min(), st.x[fl, 1].max()      # the outer rows stay off the walls
+            y = st.x[fl, 1]                      # the two outer rows at each wall stay where they are
+            fl = fl[(y > y.min() + 1.5 * par.a) & (y < y.max() - 1.5 * par.a)]
             st.x[fl] += rng.uniform(-0.25, 0.25, (len(fl), 2)) * par.a
-            st.x[fl, 1] = st.x[fl, 1].clip(lo, hi)
             sim.box.wrap(st.x)
             sim.refresh_masks()                    # drops the neighbour list: rebuilt at the new sites
             sim.compute_forces()
@@ -97,4 +104,4 @@ def main(knobs):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["base", "core_off", "p_run", "dt_paper", "disorder"])
+    main(sys.argv[1:] or ["base", "core_off", "p_run", "dt_paper", "disorder", "soft", "stiff"])
