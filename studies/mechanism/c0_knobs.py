@@ -5,8 +5,8 @@ lose its Poiseuille flow at small driving?  One knob at a time, everything else 
     core_off   the core potential (20) switched off (f_core = 0)
     p_run      the run's mean pressure raised from 0 to 0.01 K (a background pressure)
     dt_paper   the paper's step 0.02 t* instead of the default (~0.074 t* at N = 1600)
-    disorder   fluid sites displaced by uniform +-0.25 a before the start (a glass, not a lattice;
-               the two outer rows at each wall stay on their sites: jittered, they crossed the walls)
+    disorder   fluid sites displaced by uniform +-0.25 a, then equilibrated as the suspension's fluid is
+               (section 4), before the start: a glass, not a lattice
     soft, stiff  the equation of state's stiffness K = gamma B halved / doubled (sound speed / sqrt 2,
                * sqrt 2): a stress of the particle structure scales with K, a viscous one does not
 
@@ -22,13 +22,16 @@ import math
 import sys
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
+from refsim.channel import set_flow_profile
 from refsim.runner import run_method
 from refsim.scene import Scene
 from refsim.state import FLUID
 from refsim_sph.method import SPHMethod
+from refsim_sph.equilibrate import equilibrate
 from refsim_sph.params import rho0_for_pressure
 
 HERE = Path(__file__).parent
@@ -58,17 +61,23 @@ class Knob(SPHMethod):
     def build(self, scene, rng):
         sim = super().build(scene, rng)
         if self.knob == "disorder":
+            # jitter, then the suspension's equilibration (section 4: compress, release to 0.01 K,
+            # hold, damped) relaxes the glass before the run's pressure and the profile (9) are set
             st, sph, par = sim.state, sim.forces[0], self.parameters(scene)
             fl = np.nonzero(st.kind == FLUID)[0]
-            y = st.x[fl, 1]                      # the two outer rows at each wall stay where they are
-            fl = fl[(y > y.min() + 1.5 * par.a) & (y < y.max() - 1.5 * par.a)]
             st.x[fl] += rng.uniform(-0.25, 0.25, (len(fl), 2)) * par.a
+            lo, hi = sim.y_bounds if sim.y_bounds is not None else (st.x[fl, 1].min(), st.x[fl, 1].max())
+            st.x[fl, 1] = st.x[fl, 1].clip(lo + 0.1 * par.a, hi - 0.1 * par.a)
             sim.box.wrap(st.x)
+            ch = SimpleNamespace(state=st, bodies=None, box=sim.box, y_bounds=sim.y_bounds,
+                                 w=sim.info.channel_width)
+            self.eq = equilibrate(ch, sim.forces, par, sim.dt)
             sim.refresh_masks()                    # drops the neighbour list: rebuilt at the new sites
             sim.compute_forces()
             rho = sph.rho[st.kind == FLUID]
             sph.rho0 = rho0_for_pressure(rho, par.B, par.gamma, par.p_run)
             sph.nu = par.mu0 / float(np.mean(rho))
+            set_flow_profile(ch, self.v_max(scene, par, ch.w), 1.0)
             sim.needs_forces = True
         return sim
 
