@@ -65,6 +65,12 @@ class Result:
     #: "measured"), ``end`` (the time the average could start from), ``min_time`` (the method's
     #: bound) and, when measured, the fitted decay time ``tau`` with its interval and ``reading``
     transient: dict = field(default_factory=dict)
+    #: the stopping rule in force, as resolved values (never a default flag): ``rule`` as
+    #: :attr:`stopping_rule`; a fixed run's ``max_steps`` and ``max_time`` (= max_steps dt); an
+    #: until-steady run's ``rtol``, ``max_time`` cap (the scene's or the method's default),
+    #: ``min_time`` (the transient bound it waits for) and ``check_every`` (steps between checks);
+    #: empty in a result of an older refsim
+    stopping: dict = field(default_factory=dict)
     #: CPU time of the run loop (``time.process_time``: the process's own, whatever else shares the
     #: machine; ``wall_seconds`` is an upper bound on it); NaN in a result of an older refsim
     cpu_seconds: float = float("nan")
@@ -79,6 +85,8 @@ class Result:
     def __post_init__(self):
         if not self.stopping_rule and self.stopped_because == "closed form":
             self.stopping_rule = "closed form"
+        if not self.stopping and self.stopping_rule == "closed form":
+            self.stopping = {"rule": "closed form"}
 
     def to_dict(self, with_series: bool = False) -> dict:
         d = asdict(self)

@@ -494,6 +494,15 @@ class Run:
             return "until_steady"
         return "steps" if self.scene.steps is not None else "time"
 
+    def stopping_record(self) -> dict:
+        """:attr:`Result.stopping`: the rule in force with every value resolved."""
+        dt = float(self.sim.dt)
+        rec = {"rule": self.stopping_rule, "max_steps": int(self.max_steps), "max_time": self.max_steps * dt}
+        if self.adaptive:
+            rec.update(rtol=float(self.scene.rtol), min_time=float(self.transient_floor),
+                       check_every=int(self.check_every), transient=self.scene.transient)
+        return rec
+
     # ---------------------------------------------------------------------------
     def result(self) -> Result:
         sim, info, scene = self.sim, self.sim.info, self.scene
@@ -531,7 +540,7 @@ class Run:
             refsim_version=_version(), steady_from_time=t_from, hydrodynamic_width=width,
             v_max=float(getattr(fit, "v_max", np.nan)), v_av_layers=v_layers, n_proppant=int(info.n_proppant),
             concentration_requested=float(scene.concentration), stopped_because=self.stopped_because,
-            stopping_rule=self.stopping_rule, transient=self.transient_record(),
+            stopping_rule=self.stopping_rule, transient=self.transient_record(), stopping=self.stopping_record(),
             scene=scene.to_dict(), parameters=dict(info.parameters), **_kernel_fields(sim),
             snapshots=list(self.profile.snapshots),
             series={"time": t, "com_velocity": v,

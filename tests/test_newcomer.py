@@ -361,9 +361,17 @@ def test_result_json_says_which_rule_the_run_followed(tmp_path):
     d = json.loads((tmp_path / "a" / "result.json").read_text())
     assert d["stopping_rule"] == "until_steady" and d["stopped_because"].startswith("steady state")
     assert d["scene"]["until_steady"] is False          # the scene as given: neither steps nor time
-    assert runner.run_method(toy(), toy_scene(steps=20)).stopping_rule == "steps"
-    assert runner.run_method(toy(), toy_scene(steps=None, time=0.5)).stopping_rule == "time"
-    assert refsim.run(method="analytic").stopping_rule == "closed form"
+    # ... and what was in force, resolved: the rtol, the cap in time and steps, the transient bound
+    rule = d["stopping"]
+    assert rule["rule"] == "until_steady" and rule["rtol"] == 0.5 and rule["transient"] == "assumed"
+    assert rule["max_time"] == pytest.approx(40.0, rel=0.01) and rule["max_steps"] * d["dt"] == rule["max_time"]
+    assert 0 < rule["min_time"] <= rule["max_time"] and rule["check_every"] >= 1
+    fixed = runner.run_method(toy(), toy_scene(steps=20))
+    assert fixed.stopping_rule == "steps" and fixed.stopping == {"rule": "steps", "max_steps": 20,
+                                                                 "max_time": pytest.approx(20 * fixed.dt)}
+    timed = runner.run_method(toy(), toy_scene(steps=None, time=0.5))
+    assert timed.stopping_rule == "time" and timed.stopping["max_time"] == pytest.approx(0.5, rel=0.2)
+    assert refsim.run(method="analytic").stopping == {"rule": "closed form"}
     assert r.stopping_rule == "until_steady"
 
 
