@@ -90,12 +90,15 @@ class CheckpointError(SceneError):
 #: the numbers are computed, not what they are, so a checkpoint resumes with either kernel, and one
 #: written before the field existed keeps its hash
 HASH_EXCLUDED = ("kernel",)
+#: fields added to the scene later, hashed only when set: a checkpoint written before one existed
+#: keeps its hash (a frame recorder, ``snapshots_every``, is state of the run when set)
+HASH_IF_SET = {"snapshots_every": None}
 
 
 def scene_hash(scene) -> str:
     """SHA-256 of the scene's fields (canonical JSON), but :data:`HASH_EXCLUDED`."""
     d = scene.to_dict() if isinstance(scene, Scene) else scene
-    d = {k: v for k, v in d.items() if k not in HASH_EXCLUDED}
+    d = {k: v for k, v in d.items() if k not in HASH_EXCLUDED and not (k in HASH_IF_SET and v == HASH_IF_SET[k])}
     text = json.dumps(json.loads(json.dumps(d)), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 

@@ -5,6 +5,11 @@ import numpy as np
 
 from .state import FLUID, PROPPANT
 
+#: the most memory (and ``frames.npz`` size) a run's frames for ``refsim animate`` may take, in MB
+MAX_FRAMES_MB = 64.0
+#: cells of the fluid velocity grid of a frame across the channel width (along x: in proportion)
+FRAME_GRID = 32
+
 
 class COMVelocity:
     """Centre-of-mass velocity (x component) of all mobile particles, every ``interval`` steps (figure 4)."""
@@ -107,3 +112,64 @@ class VelocityProfile:
         nb = len(per)
         err = per.std(0, ddof=1) / np.sqrt(nb) if nb > 1 else np.full(self.n_layers, np.nan)
         return self.y, v, err
+
+
+class Frames:
+    """Frames of a run for ``refsim animate`` (``Scene.snapshots_every``): at each call the time, the
+    centre-of-mass velocity, every disk's centre, angle and angular velocity, and the fluid velocity
+    averaged on a grid of ``FRAME_GRID`` cells across the width w (square cells, periodic in x),
+    kept in float32 arrays allocated once for ``capacity`` frames (:meth:`megabytes` bounds them
+    before the run starts)."""
+
+    checkpoint_derived = ("w", "lx", "nx", "ny", "capacity", "n_bodies")
+
+    def __init__(self, w: float, lx: float, capacity: int, n_bodies: int, grid: int = FRAME_GRID):
+        self.w, self.lx = float(w), float(lx)
+        self.ny = int(grid)
+        self.nx = max(1, int(round(self.lx / self.w * self.ny)))
+        self.capacity, self.n_bodies = int(capacity), int(n_bodies)
+        self.count = 0
+        self.time = np.zeros(self.capacity)
+        self.com_velocity = np.zeros(self.capacity)
+        self.disk_xy = np.zeros((self.capacity, self.n_bodies, 2), np.float32)
+        self.disk_angle = np.zeros((self.capacity, self.n_bodies), np.float32)
+        self.disk_omega = np.zeros((self.capacity, self.n_bodies), np.float32)
+        self.fluid_velocity = np.zeros((self.capacity, self.ny, self.nx, 2), np.float32)
+
+    @staticmethod
+    def megabytes(capacity: int, n_bodies: int, lx_over_w: float, grid: int = FRAME_GRID) -> float:
+        """The memory ``capacity`` frames take, in MB (10^6 bytes)."""
+        nx = max(1, int(round(lx_over_w * grid)))
+        per = 16 + 16 * n_bodies + 8 * grid * nx
+        return capacity * per / 1e6
+
+    def __call__(self, sim) -> None:
+        k = self.count
+        if k >= self.capacity:
+            return
+        st = sim.state
+        self.time[k] = sim.time
+        self.com_velocity[k] = float(sim.com_velocity()[0])
+        if self.n_bodies:
+            b = sim.bodies
+            self.disk_xy[k] = b.pos
+            self.disk_angle[k] = b.angle
+            self.disk_omega[k] = b.omega
+        fl = np.nonzero(st.kind == FLUID)[0]
+        x, y = st.x[fl, 0], st.x[fl, 1]
+        ix = np.floor(np.mod(x, self.lx) / self.lx * self.nx).astype(np.intp).clip(0, self.nx - 1)
+        iy = np.floor(y / self.w * self.ny).astype(np.intp).clip(0, self.ny - 1)
+        cell = iy * self.nx + ix
+        n = self.nx * self.ny
+        cnt = np.maximum(np.bincount(cell, minlength=n), 1)
+        for c in (0, 1):
+            self.fluid_velocity[k, :, :, c] = (np.bincount(cell, st.v[fl, c], n) / cnt).reshape(self.ny, self.nx)
+        self.count = k + 1
+
+    def arrays(self) -> dict:
+        """The frames kept so far, as ``frames.npz`` holds them."""
+        k = self.count
+        return {"time": self.time[:k], "com_velocity": self.com_velocity[:k], "disk_xy": self.disk_xy[:k],
+                "disk_angle": self.disk_angle[:k], "disk_omega": self.disk_omega[:k],
+                "fluid_velocity": self.fluid_velocity[:k],
+                "extent": np.array([0.0, self.lx, 0.0, self.w])}

@@ -71,6 +71,12 @@ class Result:
     #: ``min_time`` (the transient bound it waits for) and ``check_every`` (steps between checks);
     #: empty in a result of an older refsim
     stopping: dict = field(default_factory=dict)
+    #: the frames kept for ``refsim animate`` (``Scene.snapshots_every``): ``file`` (frames.npz beside
+    #: result.json), ``count``, ``every`` (steps), ``grid`` (cells of the fluid velocity, y then x) and
+    #: ``sha256`` of the file; empty without frames
+    frames: dict = field(default_factory=dict)
+    #: the frames' arrays (:meth:`refsim.observers.Frames.arrays`), written as ``frames.npz``
+    frame_arrays: dict = field(default_factory=dict, repr=False)
     #: CPU time of the run loop (``time.process_time``: the process's own, whatever else shares the
     #: machine; ``wall_seconds`` is an upper bound on it); NaN in a result of an older refsim
     cpu_seconds: float = float("nan")
@@ -90,6 +96,7 @@ class Result:
 
     def to_dict(self, with_series: bool = False) -> dict:
         d = asdict(self)
+        d.pop("frame_arrays")
         if not with_series:
             d.pop("series")
         if not self.snapshots:
@@ -106,6 +113,8 @@ class Result:
         arrays = {k: np.asarray(v) for k, v in self.series.items()}
         arrays["profile_y"] = np.asarray(self.profile.get("y", []))
         arrays["profile_v"] = np.asarray(self.profile.get("v", []))
+        if self.frame_arrays:
+            self.frames["sha256"] = atomic_write_npz(out / "frames.npz", **self.frame_arrays)
         digest = atomic_write_npz(out / "arrays.npz", **arrays)
         atomic_write_json(out / "result.json", {**self.to_dict(), ARRAYS_DIGEST: digest})
         return out / "result.json"

@@ -13,8 +13,9 @@ import numpy as np
 from . import analysis, kernels, theory
 from . import checkpoint as _ck
 from .interfaces import InfoError, RunInfo, _number
-from .observers import COMVelocity, ProppantSpread, VelocityProfile
+from .observers import MAX_FRAMES_MB, COMVelocity, Frames, ProppantSpread, VelocityProfile
 from .result import Result
+from .scene import SceneError
 from .storage import CHECKPOINT, LEGACY_CHECKPOINT, temp_files  # noqa: F401  (runner.CHECKPOINT)
 
 
@@ -50,6 +51,21 @@ def _check_snapshots(scene, max_steps: int) -> None:
         raise SceneError("profile_every", scene.profile_every, f"at most {MAX_SNAPSHOT_VALUES} layer velocities in "
                          f"the snapshots of a run (here {n} snapshots of {scene.n_layers} layers over up to "
                          f"{max_steps} steps): profile_every >= {k}, or fewer n_layers")
+
+
+def _frame_recorder(scene, sim, max_steps: int) -> Frames:
+    """The :class:`refsim.observers.Frames` of a run, or a :class:`SceneError` before the first step
+    when its frames would take more than :data:`refsim.observers.MAX_FRAMES_MB`."""
+    w, lx = sim.info.channel_width, sim.box.lx
+    nb = sim.bodies.n if sim.bodies is not None else 0
+    capacity = max_steps // scene.snapshots_every + 1
+    mb = Frames.megabytes(capacity, nb, lx / w)
+    if mb > MAX_FRAMES_MB:
+        k = math.ceil(scene.snapshots_every * mb / MAX_FRAMES_MB)
+        raise SceneError("snapshots_every", scene.snapshots_every,
+                         f"frames of at most {MAX_FRAMES_MB:g} MB ({capacity} frames of this run would take "
+                         f"{mb:.3g} MB): snapshots_every >= {k}")
+    return Frames(w, lx, capacity, nb)
 
 
 def _version() -> str:
@@ -184,6 +200,15 @@ class Run:
             self.max_steps, self.adaptive = _step_count("max_time", max_time, dt), True
         if scene.profile_every:
             _check_snapshots(scene, self.max_steps)
+        #: lines the progress printer shows once at the start (the frame recorder's size and cap)
+        self.notes: list[str] = []
+        self.frames = None
+        if scene.snapshots_every:
+            self.frames = _frame_recorder(scene, sim, self.max_steps)
+            sim.attach(self.frames, scene.snapshots_every)
+            mb = Frames.megabytes(self.frames.capacity, self.frames.n_bodies, self.frames.lx / self.frames.w)
+            self.notes.append(f"frames for refsim animate: every {scene.snapshots_every} steps, up to "
+                              f"{self.frames.capacity} frames, {mb:.3g} MB (cap {MAX_FRAMES_MB:g} MB)")
         self._fit = None
         self.min_steps = int(math.ceil(self.transient_floor / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps
@@ -543,6 +568,9 @@ class Run:
             stopping_rule=self.stopping_rule, transient=self.transient_record(), stopping=self.stopping_record(),
             scene=scene.to_dict(), parameters=dict(info.parameters), **_kernel_fields(sim),
             snapshots=list(self.profile.snapshots),
+            frame_arrays=self.frames.arrays() if self.frames is not None else {},
+            frames=({"file": "frames.npz", "count": int(self.frames.count), "every": int(scene.snapshots_every),
+                     "grid": [self.frames.ny, self.frames.nx]} if self.frames is not None else {}),
             series={"time": t, "com_velocity": v,
                     **({"proppant_spread": np.asarray(self.spread.v)} if self.spread is not None else {}),
                     **disks},

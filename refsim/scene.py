@@ -64,6 +64,10 @@ class Scene:
         Poiseuille profile of the suspension viscosity predicted by fit (34).
     profile_every : int, optional
         Keep a velocity-profile snapshot every K steps.
+    snapshots_every : int, optional
+        Keep a frame every K steps for ``refsim animate`` (``DIR/frames.npz``): the disks' centres,
+        angles and angular velocities and the fluid velocity on a grid, float32, at most
+        :data:`refsim.observers.MAX_FRAMES_MB` MB (a larger K is asked for, before any work).
     body_force : float, optional
         Body force g per unit mass along x; the method's default (31)/(32) scaled to N if omitted.
     dt : float, optional
@@ -115,6 +119,7 @@ class Scene:
     max_time: float | None = None
     init: str = "poiseuille"
     profile_every: int | None = None
+    snapshots_every: int | None = None
     body_force: float | None = None
     dt: float | None = None
     dt_factor: float | None = None
@@ -188,6 +193,7 @@ def validate(scene: Scene, methods=None) -> Scene:
         rtol=_num("rtol", s.rtol, 1e-4, 0.5),
         max_time=_num("max_time", s.max_time, 0.0, 1e9, lo_open=True, optional=True),
         profile_every=_num("profile_every", s.profile_every, 1, 10**9, integer=True, optional=True),
+        snapshots_every=_num("snapshots_every", s.snapshots_every, 1, 10**9, integer=True, optional=True),
         body_force=_num("body_force", s.body_force, MIN_BODY_FORCE, 1.0, optional=True,
                         allowed=f"a number in [{MIN_BODY_FORCE:g}, 1] (a smaller force drives a flow lost in the "
                         "rounding noise of the velocities: mu_eff would be noise)"),

@@ -6,11 +6,11 @@ import argparse
 import sys
 
 from ..scene import SceneError
-from . import bench, fit, methods, oracle, plot, reproduce, run, sweep
+from . import animate, bench, fit, methods, oracle, plot, reproduce, run, sweep
 from .common import _Parser, _quiet_stdout
 
 #: the subcommands, in the order ``refsim --help`` lists them
-SUBCOMMANDS = (methods, run, sweep, fit, reproduce, oracle, bench, plot)
+SUBCOMMANDS = (methods, run, sweep, fit, reproduce, oracle, bench, plot, animate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -30,8 +30,16 @@ def _progress_printer(stream=None, every: float = 10.0, tty=None):
     tty = (hasattr(stream, "isatty") and stream.isatty()) if tty is None else tty
     last = [-1e9]
     broken = [False]
+    noted = [False]
 
     def show(run):
+        if not noted[0] and not broken[0]:
+            noted[0] = True
+            try:
+                for line in getattr(run, "notes", ()):
+                    print(line, file=stream, flush=True)
+            except (BrokenPipeError, ValueError):
+                broken[0] = True
         now = time.monotonic()
         if broken[0] or not (tty or run.done or now - last[0] >= every):
             return

@@ -24,6 +24,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, help="random seed (proppant placement, thermal velocities)")
     add_run_length_arguments(p)
     p.add_argument("--profile-every", type=int, dest="profile_every", help="keep a profile snapshot every K steps")
+    p.add_argument("--snapshots-every", type=int, dest="snapshots_every",
+                   help="keep a frame for `refsim animate` every K steps (DIR/frames.npz, float32, capped)")
     p.add_argument("--body-force", type=float, dest="body_force", help="body force g per unit mass")
     p.add_argument("--dt", type=float, help="time step (default: from the stability limits)")
     p.add_argument("--out", help="output folder")
@@ -37,7 +39,7 @@ def add_parser(sub) -> None:
 
 #: the scene fields `refsim run` takes as flags
 RUN_SCENE_FLAGS = ("method", "concentration", "n_particles", "seed", "steps", "time", "until_steady", "rtol",
-                   "max_time", "init", "profile_every", "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
+                   "max_time", "init", "profile_every", "snapshots_every", "body_force", "dt", "dt_factor", "start_mu_rel", "carrier",
                    "behavior_index", "consistency", "transient", "kernel")
 
 
