@@ -122,12 +122,12 @@ class _Painter:
         self.radius = radius if radius.size == nb else np.full(nb, res.scene.get("radius_ratio", 0.05) * self.w)
         vals = np.stack([field_values(frames, k, field) for k in range(len(frames["time"]))])
         lim = float(np.nanpercentile(np.abs(vals), 99.5)) or 1.0
-        self.fig, self.ax = plt.subplots(figsize=(6.4, 6.4 * self.w / self.lx * 0.9 + 0.8))
+        self.fig, self.ax = plt.subplots(figsize=(6.4, 5.2 * self.w / self.lx + 1.6))
         cmap, vmin = ("RdBu_r", -lim) if field == "vorticity" else ("viridis", 0.0 if field == "speed" else -lim)
         self.im = self.ax.imshow(vals[0], origin="lower", extent=(x0, x1, y0, y1), cmap=cmap, vmin=vmin, vmax=lim,
                                  interpolation="bilinear")
         label = {"speed": "fluid speed |v|", "ux": "fluid velocity along the flow", "vorticity": "vorticity"}[field]
-        self.fig.colorbar(self.im, ax=self.ax, label=label, shrink=0.8)
+        self.fig.colorbar(self.im, ax=self.ax, label=label, shrink=0.8, pad=0.03)
         om = frames["disk_omega"]
         self.om_lim = float(np.max(np.abs(om))) if om.size and np.max(np.abs(om)) > 0 else 1.0
         self.cmap_disk = plt.get_cmap("coolwarm")
@@ -135,7 +135,11 @@ class _Painter:
                                        linewidth=0.4, cmap=self.cmap_disk, clim=(-self.om_lim, self.om_lim))
         self.ax.add_collection(self.circles)
         if nb:
-            self.fig.colorbar(self.circles, ax=self.ax, label="disk angular velocity", shrink=0.8, pad=0.02)
+            from matplotlib.ticker import MaxNLocator
+            cb = self.fig.colorbar(self.circles, ax=self.ax, label="disk angular velocity", shrink=0.7, pad=0.1,
+                                   orientation="horizontal")
+            cb.ax.xaxis.set_major_locator(MaxNLocator(5))
+            cb.formatter.set_powerlimits((-2, 3))
         self.marks = LineCollection([], colors="k", linewidths=0.8)
         self.ax.add_collection(self.marks)
         self.ax.set(xlim=(x0, x1), ylim=(y0, y1), xlabel="x (flow)", ylabel="y")
@@ -159,7 +163,7 @@ class _Painter:
         self.marks.set_segments(np.stack([centres, tips], axis=1))
         t, v = float(fr["time"][k]), float(fr["com_velocity"][k])
         res = self.res
-        head = f"{res.method}, c = {res.concentration:.3f}, N = {res.n_particles}, t = {t:.4g}"
+        head = f"{res.method}, c = {res.concentration:.3f}, N = {res.n_particles}\nt = {t:.4g}"
         if v > 0 and res.f_p > 0:
             mu = res.f_p * res.channel_width ** 2 / (12.0 * v)
             head += (f", mu_eff/mu_f = {mu / self.mu_f:.3f}" if self.mu_f else f", mu_eff = {mu:.4g}") + " (from v_com(t))"
