@@ -7,13 +7,14 @@ seed a c = 0.3 run and the c = 0 run of the same knob and force, mu_rel = mu_eff
         --knobs base,soft,stiff                      # resumable: finished runs are skipped
 
 Writes runs_suspension/<knob>_N<N>_c<c>_g<f>_s<seed>/ (result.json committed, arrays not) and
-suspension_knobs.csv (one row per run).
+suspension_knobs.csv (one row per run).  A stopped run resumes from its checkpoint (every 60 s).
 """
 import argparse
 import csv
 from pathlib import Path
 
 from c0_knobs import Knob
+from refsim import runner
 from refsim.runner import run_method
 from refsim.scene import Scene
 
@@ -23,13 +24,17 @@ FIELDS = ["knob", "n_particles", "concentration", "f_p", "seed", "mu_eff", "mu_e
           "stopped_because", "cpu_seconds"]
 
 
-def run(knob, n, c, g, seed, max_time):
+def run(knob, n, c, g, seed, max_time, snapshots_every=None):
     out = OUT / f"{knob}_N{n}_c{c:g}_g{g:g}_s{seed}"
-    if not (out / "result.json").exists():
-        scene = Scene(method="sph", concentration=c, n_particles=n, seed=seed, body_force=g, until_steady=True,
-                      max_time=max_time)
-        run_method(Knob(knob), scene, out=out,
-                   progress=lambda r: print(f"{out.name}: {r.progress_text()}", flush=True))
+    show = lambda r: print(f"{out.name}: {r.progress_text()}", flush=True)   # noqa: E731
+    if (out / "result.json").exists():
+        return out
+    if (out / runner.CHECKPOINT).exists():                  # a stopped run (checkpointed every 60 s)
+        runner.resume(out, method=Knob(knob), progress=show)
+        return out
+    scene = Scene(method="sph", concentration=c, n_particles=n, seed=seed, body_force=g, until_steady=True,
+                  max_time=max_time, snapshots_every=snapshots_every if c > 0 else None)
+    run_method(Knob(knob), scene, out=out, progress=show)
     return out
 
 
@@ -41,6 +46,7 @@ def main():
     ap.add_argument("--knobs", default="base,soft,stiff")
     ap.add_argument("--concentration", type=float, default=0.3)
     ap.add_argument("--max-time", type=float, default=None)
+    ap.add_argument("--snapshots-every", type=int, default=None, help="frames for refsim animate (c > 0 runs)")
     a = ap.parse_args()
     import json
     rows = []
@@ -48,7 +54,7 @@ def main():
         for g in map(float, a.forces.split(",")):
             for c, seeds in ((0.0, [0]), (a.concentration, [int(s) for s in a.seeds.split(",")])):
                 for s in seeds:
-                    out = run(knob, a.particles, c, g, s, a.max_time)
+                    out = run(knob, a.particles, c, g, s, a.max_time, a.snapshots_every)
                     r = json.load(open(out / "result.json"))
                     rows.append(dict(knob=knob, n_particles=a.particles, concentration=c, f_p=g, seed=s,
                                      mu_eff=r["mu_eff"], mu_eff_stderr=r["mu_eff_stderr"], time=r["time"],
