@@ -22,6 +22,14 @@ CASES = [
     pytest.param("02_viscosity_vs_concentration.py", ["02_relative_viscosity.png"],
                  marks=pytest.mark.slow, id="02_viscosity_vs_concentration"),
     pytest.param("03_writing_a_plugin.py", ["03_dpd_profile.png"], id="03_writing_a_plugin"),
+    pytest.param("04_pd_fluid_and_calibration.py", ["04_pd_fluid.png"], marks=pytest.mark.slow,
+                 id="04_pd_fluid_and_calibration"),
+    pytest.param("05_sph_fluid.py", ["05_sph_fluid.png"], marks=pytest.mark.slow, id="05_sph_fluid"),
+    pytest.param("06_proppant_model.py", ["06_proppant.png"], marks=pytest.mark.slow, id="06_proppant_model"),
+    pytest.param("07_poiseuille_and_profile_fit.py", ["07_poiseuille.png"], marks=pytest.mark.slow,
+                 id="07_poiseuille_and_profile_fit"),
+    pytest.param("08_resolution_study.py", ["08_resolution.png"], marks=pytest.mark.slow, id="08_resolution_study"),
+    pytest.param("09_power_law_carrier.py", ["09_power_law.png"], marks=pytest.mark.slow, id="09_power_law_carrier"),
 ]
 
 
