@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -125,18 +126,36 @@ class Result:
         ``series`` (``allow_pickle=False``).  An ``arrays.npz`` that is not the one written with the
         ``result.json`` (its SHA-256 differs from :data:`ARRAYS_DIGEST`) is a
         :class:`refsim.SceneError`; a ``result.json`` of an older refsim, without the digest, is
-        read as before."""
+        read as before.  A file that is not there is Python's ``FileNotFoundError`` (or
+        ``NotADirectoryError``, ``IsADirectoryError``); anything else unreadable (a FIFO or device,
+        over its size cap, not JSON, nested too deeply, not an npz, fields of the wrong kind) is a
+        :class:`refsim.SceneError` naming the file."""
+        try:
+            return cls._load(path)
+        except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
+            raise                                    # Python's own error, naming the file
+        except (OSError, ValueError, TypeError, RecursionError, zipfile.BadZipFile, KeyError) as exc:
+            from .scene import SceneError
+            if isinstance(exc, SceneError):
+                raise
+            raise SceneError("result", str(path), f"a readable result.json and arrays.npz ({type(exc).__name__}: "
+                             f"{str(exc)[:200]})") from None
+
+    @classmethod
+    def _load(cls, path) -> "Result":
         import hashlib
         import io
         path = Path(path)
         res = path / "result.json" if path.is_dir() else path
         d = read_json(res)
+        if not isinstance(d, dict):
+            raise ValueError(f"{res} holds a JSON {type(d).__name__}, not an object")
         npz = res.parent / "arrays.npz"
         series = {}
         if npz.exists() or npz.is_symlink():
             from .storage import MAX_NPZ_BYTES, read_regular
             data = read_regular(npz, MAX_NPZ_BYTES, "arrays.npz")   # no FIFO, device or unbounded read
-            want = d.get(ARRAYS_DIGEST) if isinstance(d, dict) else None
+            want = d.get(ARRAYS_DIGEST)
             if want is not None and hashlib.sha256(data).hexdigest() != want:
                 from .scene import SceneError
                 raise SceneError("result", str(res), f"a result.json beside the arrays.npz written with it ({npz} "

@@ -572,6 +572,55 @@ VERBS = [["fit", "{sweep}"], ["fit", "{sweep}", "--export", "{exports}/c.json"],
          ["run", "--method", "analytic", "--quiet", "--no-plot", "--out", "{run}"]]
 
 
+def _api_sweep(root):
+    from refsim.sweep import sweep
+    return sweep(["analytic"], [0.0, 0.1], 2, out=root / "sweep", progress=None)
+
+
+def _api_summary(root):
+    from refsim.sweep import load_done
+    for d in sorted((root / "sweep" / "runs").iterdir()) if (root / "sweep" / "runs").is_dir() else []:
+        load_done(d, {})
+
+
+#: the Python API's entry points that read (or write into) a folder, each with the folder it gets
+API = [("Result.load", lambda root: refsim.Result.load(root / "run")),
+       ("refsim.resume", lambda root: refsim.resume(root / "pd" / "run")),
+       ("refsim.run(out=)", lambda root: refsim.run(method="analytic", out=root / "run")),
+       ("refsim.sweep.sweep", _api_sweep),
+       ("refsim.sweep.load_done", _api_summary),
+       ("refsim.animate.load_frames", lambda root: __import__("refsim.animate").animate.load_frames(root / "run"))]
+
+
+def _hostile_api(tmp_path_factory, templates, damages, entry):
+    """An API entry point on a damaged folder: the answer, a :class:`refsim.SceneError` (what the CLI
+    turns into exit 2) or, for a file that is not there, Python's own ``OSError`` naming it; never
+    another exception, a write outside or a hang."""
+    import shutil
+    base = tmp_path_factory.mktemp("hostile_api")
+    precious = _sentinel(base)
+    root = base / "copy"
+    shutil.copytree(templates, root, symlinks=True)
+    for target, how in damages:
+        _damage(root, target, how, precious)
+    before = _tree(precious)
+    name, call = API[entry]
+    t0 = time.monotonic()
+    import faulthandler
+    faulthandler.dump_traceback_later(120, exit=True, file=sys.__stderr__)
+    try:
+        call(root)
+    except refsim.SceneError:
+        pass
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
+        assert exc.filename, (name, damages, exc)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    assert _tree(precious) == before, (name, damages)
+    assert time.monotonic() - t0 < 60, (name, damages)
+    shutil.rmtree(base, ignore_errors=True)
+
+
 def _hostile_folder(tmp_path_factory, templates, capsys, damages, verb):
     import shutil
     base = tmp_path_factory.mktemp("hostile")
@@ -616,13 +665,22 @@ def test_a_hostile_folder_gets_the_answer_or_one_line_never_a_traceback_or_a_wri
     _hostile_folder(tmp_path_factory, templates, capsys, damages, verb)
 
 
-@pytest.mark.slow
-@settings(max_examples=int(os.environ.get("REFSIM_HOSTILE_EXAMPLES", "1000")), deadline=None,
+@settings(max_examples=int(os.environ.get("REFSIM_HOSTILE_API_EXAMPLES", "30")), deadline=None,
           suppress_health_check=list(HealthCheck))
+@given(damages=HOSTILE["damages"], entry=st.integers(0, len(API) - 1))
+def test_the_python_api_on_a_hostile_folder_answers_or_raises_scene_error(tmp_path_factory, templates, damages,
+                                                                          entry):
+    _hostile_api(tmp_path_factory, templates, damages, entry)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("REFSIM_HOSTILE_EXAMPLES", "10000")), deadline=None,
+          suppress_health_check=list(HealthCheck), derandomize=True, database=None)
 @given(**HOSTILE)
 def test_a_hostile_folder_many_examples(tmp_path_factory, templates, capsys, damages, verb):
-    """The suite above over many more examples (CI's slow part; REFSIM_HOSTILE_EXAMPLES=10000 for the
-    issue's full count)."""
+    """The suite above over 10 000 examples (CI's slow part; REFSIM_HOSTILE_EXAMPLES sets another
+    count).  Derandomised: every machine runs the same examples, so a clean run here is a clean run
+    in CI, and a failure found once is found again."""
     _hostile_folder(tmp_path_factory, templates, capsys, damages, verb)
 
 
