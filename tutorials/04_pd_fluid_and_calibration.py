@@ -85,6 +85,8 @@ print(f"mu_eff = {res.mu_eff:.4g} +- {res.mu_eff_stderr:.2g} (12); calibration m
 fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
 ax.plot(r / par.a, force.magnitude(r) / par.f)
 ax.axhline(0, color="k", lw=0.5)
+fmin = float(np.min(force.magnitude(r) / par.f))
+ax.set_ylim(1.5 * fmin, -6 * fmin)          # the attractive well, not only the repulsive core
 ax.set(xlabel="r / a", ylabel="force / f", title="spline pair force (14)")
 y = np.asarray(res.profile["y"])
 ax2 = bx

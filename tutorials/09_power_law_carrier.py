@@ -20,7 +20,7 @@
 # This tutorial runs a shear-thinning carrier (n = 0.5) and compares its profile with (9), then
 # reads the behaviour index back from v_av at two body forces through (13).
 #
-# `tiny`: 300 steps at N = 400; `small` (default): until steady at N = 900 (about a minute).
+# `tiny`: 300 steps at N = 400; `small` (default): until steady at N = 900 (one to two minutes).
 
 # %%
 import os
@@ -45,17 +45,22 @@ n = 0.5
 N = 400 if SIZE == "tiny" else 900
 forces = (2e-4, 4e-4)
 runs = []
+M = None            # the first run's consistency (by default the Newtonian wall viscosity), then held
 for g in forces:
     scene = dict(method="sph", concentration=0.0, n_particles=N, seed=0, carrier="power-law",
-                 behavior_index=n, body_force=g)
-    scene.update(steps=300) if SIZE == "tiny" else scene.update(until_steady=True, rtol=0.02)
+                 behavior_index=n, body_force=g, consistency=M)
+    scene.update(steps=300) if SIZE == "tiny" else scene.update(until_steady=True, rtol=0.05)
     runs.append(refsim.run(**scene))
-    print(f"f = {g:g}: v_av = {runs[-1].v_av:.5g} +- {runs[-1].v_av_stderr:.2g}")
+    M = runs[0].parameters["consistency"]
+    print(f"f = {g:g}, M = {runs[-1].parameters['consistency']:.4g}: v_av = {runs[-1].v_av:.5g} +- "
+          f"{runs[-1].v_av_stderr:.2g}")
 
 # %% [markdown]
 # ## The profile against (9), and n from (13)
 #
-# (13): ln v_av = (1/n) ln f_p + const, so two forces give n = ln(f2/f1) / ln(v2/v1).
+# (13): ln v_av = (1/n) ln f_p + const at a fixed consistency M, so two forces give
+# n = ln(f2/f1) / ln(v2/v1). (The default M is matched to the force's wall shear rate, which is why
+# the second run is given the first one's M.)
 
 # %%
 res = runs[0]
