@@ -206,6 +206,7 @@ def test_deeply_nested_json_is_one_clear_error(tmp_path, capsys):
     assert main(["plot", str(run)]) == 2
     assert _one_line(capsys.readouterr().err)
     (tmp_path / "c.json").write_text(_nest(100_000))
+    import refsim.correlation
     with pytest.raises(refsim.correlation.CorrelationError, match="nested"):
         refsim.correlation.read(tmp_path / "c.json")
 
@@ -778,3 +779,19 @@ def test_a_result_with_a_number_of_the_wrong_type_is_left_out_not_a_traceback(tm
     capsys.readouterr()
     assert main(["fit", str(out)]) == 0
     assert f"left out runs/analytic_c0.1_N2500_gdef_s1: {key} = " in capsys.readouterr().err
+
+
+def test_plot_of_one_run_says_when_its_numbers_are_not_physical(tmp_path, capsys):
+    """`refsim plot RUN` draws a run whose mu_eff contradicts (12) of its own numbers, but says so (a
+    sweep's fit leaves it out); a field of the wrong kind is one line and exit 2, never a traceback."""
+    run = tmp_path / "run"
+    assert main(["run", "--method", "analytic", "--quiet", "--no-plot", "--out", str(run)]) == 0
+    d = json.loads((run / "result.json").read_text())
+    (run / "result.json").write_text(json.dumps({**d, "mu_eff": 2 * d["mu_eff"]}))
+    capsys.readouterr()
+    assert main(["plot", str(run)]) == 0
+    err = capsys.readouterr().err
+    assert "not a physical run" in err and "f_p w^2 / (12 v_av)" in err and (run / "run.png").exists()
+    (run / "result.json").write_text(json.dumps({**d, "v_av": "fast"}))
+    assert main(["plot", str(run)]) == 2
+    assert _one_line(capsys.readouterr().err)
