@@ -593,6 +593,16 @@ API = [("Result.load", lambda root: refsim.Result.load(root / "run")),
        ("refsim.animate.load_frames", lambda root: __import__("refsim.animate").animate.load_frames(root / "run"))]
 
 
+#: the most a verb may add to the process's peak resident memory on a hostile folder (the caps on what
+#: is read are 64 MiB of JSON and 4 GiB of arrays; the templates' arrays are kilobytes)
+MAX_RSS_GROWTH_KB = 512 * 1024
+
+
+def _peak_rss_kb() -> int:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss      # kilobytes on Linux
+
+
 def _hostile_api(tmp_path_factory, templates, damages, entry):
     """An API entry point on a damaged folder: the answer, a :class:`refsim.SceneError` (what the CLI
     turns into exit 2) or, for a file that is not there, Python's own ``OSError`` naming it; never
@@ -606,7 +616,7 @@ def _hostile_api(tmp_path_factory, templates, damages, entry):
         _damage(root, target, how, precious)
     before = _tree(precious)
     name, call = API[entry]
-    t0 = time.monotonic()
+    t0, rss0 = time.monotonic(), _peak_rss_kb()
     import faulthandler
     faulthandler.dump_traceback_later(120, exit=True, file=sys.__stderr__)
     try:
@@ -619,6 +629,7 @@ def _hostile_api(tmp_path_factory, templates, damages, entry):
         faulthandler.cancel_dump_traceback_later()
     assert _tree(precious) == before, (name, damages)
     assert time.monotonic() - t0 < 60, (name, damages)
+    assert _peak_rss_kb() - rss0 < MAX_RSS_GROWTH_KB, (name, damages)
     shutil.rmtree(base, ignore_errors=True)
 
 
@@ -635,7 +646,7 @@ def _hostile_folder(tmp_path_factory, templates, capsys, damages, verb):
     argv = [a.format(sweep=root / "sweep", run=root / "run", pd=root / "pd" / "run", exports=base / "exports")
             for a in VERBS[verb]]
     capsys.readouterr()
-    t0 = time.monotonic()
+    t0, rss0 = time.monotonic(), _peak_rss_kb()
     import faulthandler
     faulthandler.dump_traceback_later(120, exit=True, file=sys.__stderr__)     # a hang fails the test run, with its stack
     try:
@@ -652,6 +663,7 @@ def _hostile_folder(tmp_path_factory, templates, capsys, damages, verb):
         assert len(lines) == 1 and lines[0].startswith("refsim: error:"), (argv, damages, cap.err)
     assert _tree(precious) == before, (argv, damages)
     assert time.monotonic() - t0 < 60, (argv, damages)
+    assert _peak_rss_kb() - rss0 < MAX_RSS_GROWTH_KB, (argv, damages)          # bounded memory too
     shutil.rmtree(base, ignore_errors=True)
 
 
