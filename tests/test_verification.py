@@ -264,12 +264,12 @@ def test_result_json_has_every_documented_key_finite(kw, tmp_cache, tmp_path):
     """Every key the user guide documents for ``result.json`` is written, and none is null
     (``null`` is how a non-finite number is written): ``hydrodynamic_width``, ``v_max``,
     ``mu_eff_stderr``, every entry of ``profile`` (with >= 2 profile blocks), ``parameters``...
-    Only ``snapshots`` is documented as conditional (the runs ask for it), and ``scene`` holds
+    Only ``snapshots`` and ``frames`` are documented as conditional (the runs ask for both), and ``scene`` holds
     null for the fields left unset; it must hold every field and repeat the run's scene.
     ``arrays.npz`` holds its documented arrays.  The widths are physical: within 15 % of w
     (measured: SPH at c = 0 after 400 steps 0.06 % above w, PD at c = 0.1 after 300 steps 1.5 %)."""
     out = tmp_path / "run"
-    refsim.run(**kw, profile_every=100, out=out)
+    refsim.run(**kw, profile_every=100, snapshots_every=100, out=out)
     d = json.loads((out / "result.json").read_text())
     keys = _documented_result_keys()
     assert len(keys) >= 30 and "hydrodynamic_width" in keys and "mu_eff" in keys
@@ -279,9 +279,11 @@ def test_result_json_has_every_documented_key_finite(kw, tmp_cache, tmp_path):
     assert not not_finite, f"null or non-finite in result.json: {not_finite}"
     assert d["hydrodynamic_width"] == pytest.approx(d["channel_width"], rel=0.15)
     assert d["snapshots"] and set(d["profile"]) == {"y", "v", "v_stderr"}
+    assert d["frames"]["count"] == d["steps"] // 100 and (out / d["frames"]["file"]).is_file()
     # "the validated scene (every field), so the run can be repeated" (unset fields are null)
     assert set(d["scene"]) == set(refsim.Scene.__dataclass_fields__)
-    assert refsim.validate(refsim.Scene(**d["scene"])) == refsim.validate(refsim.Scene(**kw, profile_every=100))
+    assert refsim.validate(refsim.Scene(**d["scene"])) == refsim.validate(refsim.Scene(**kw, profile_every=100,
+                                                                                    snapshots_every=100))
     with np.load(out / "arrays.npz") as z:
         need = {"time", "com_velocity", "profile_y", "profile_v"} | (
             {"proppant_spread"} if d["n_proppant"] else set())
