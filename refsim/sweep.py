@@ -581,7 +581,8 @@ def physical_problem(res):
         vals[k] = float(v)
     if vals["mu_eff"] > MAX_MU_EFF:
         return f"mu_eff = {vals['mu_eff']!r} (at most {MAX_MU_EFF:g} expected)"
-    want = vals["f_p"] * vals["channel_width"] ** 2 / (12.0 * vals["v_av"])
+    w = vals["channel_width"]
+    want = vals["f_p"] * w * w / (12.0 * vals["v_av"])     # products overflow to inf (a power would raise)
     if not math.isfinite(want) or abs(vals["mu_eff"] - want) > 1e-9 * want:
         return f"mu_eff = {vals['mu_eff']!r}, not f_p w^2 / (12 v_av) = {want!r} of its own numbers"
     return None

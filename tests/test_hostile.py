@@ -807,3 +807,18 @@ def test_plot_of_one_run_says_when_its_numbers_are_not_physical(tmp_path, capsys
     (run / "result.json").write_text(json.dumps({**d, "v_av": "fast"}))
     assert main(["plot", str(run)]) == 2
     assert _one_line(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("key, value", [("channel_width", 1e308), ("f_p", 1e308), ("v_av", 1e-308)])
+def test_plot_of_a_run_with_a_huge_value_is_not_a_traceback(tmp_path, capsys, key, value):
+    """Found by the 10 000-example run in CI: channel_width = 1e308 overflowed ``w ** 2`` in the
+    physical check of `refsim plot RUN` (OverflowError); products overflow to inf, which the check
+    names."""
+    run = tmp_path / "run"
+    assert main(["run", "--method", "analytic", "--quiet", "--no-plot", "--out", str(run)]) == 0
+    d = json.loads((run / "result.json").read_text())
+    (run / "result.json").write_text(json.dumps({**d, key: value}))
+    capsys.readouterr()
+    assert main(["plot", str(run)]) in (0, 1)
+    err = capsys.readouterr().err
+    assert "not a physical run" in err and "Traceback" not in err
