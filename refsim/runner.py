@@ -53,9 +53,10 @@ def _check_snapshots(scene, max_steps: int) -> None:
                          f"{max_steps} steps): profile_every >= {k}, or fewer n_layers")
 
 
-def _frame_recorder(scene, sim, max_steps: int) -> Frames:
-    """The :class:`refsim.observers.Frames` of a run, or a :class:`SceneError` before the first step
-    when its frames would take more than :data:`refsim.observers.MAX_FRAMES_MB`."""
+def _frame_recorder(scene, sim, max_steps: int) -> tuple[Frames, str]:
+    """The :class:`refsim.observers.Frames` of a run and the line saying their size, or a
+    :class:`SceneError` before the first step when they would take more than
+    :data:`refsim.observers.MAX_FRAMES_MB`."""
     w, lx = sim.info.channel_width, sim.box.lx
     nb = sim.bodies.n if sim.bodies is not None else 0
     capacity = max_steps // scene.snapshots_every + 1
@@ -65,7 +66,9 @@ def _frame_recorder(scene, sim, max_steps: int) -> Frames:
         raise SceneError("snapshots_every", scene.snapshots_every,
                          f"frames of at most {MAX_FRAMES_MB:g} MB ({capacity} frames of this run would take "
                          f"{mb:.3g} MB): snapshots_every >= {k}")
-    return Frames(w, lx, capacity, nb)
+    note = (f"frames for refsim animate: every {scene.snapshots_every} steps, up to {capacity} frames, "
+            f"{mb:.3g} MB (cap {MAX_FRAMES_MB:g} MB)")
+    return Frames(w, lx, capacity, nb), note
 
 
 def _version() -> str:
@@ -204,11 +207,9 @@ class Run:
         self.notes: list[str] = []
         self.frames = None
         if scene.snapshots_every:
-            self.frames = _frame_recorder(scene, sim, self.max_steps)
+            self.frames, note = _frame_recorder(scene, sim, self.max_steps)
             sim.attach(self.frames, scene.snapshots_every)
-            mb = Frames.megabytes(self.frames.capacity, self.frames.n_bodies, self.frames.lx / self.frames.w)
-            self.notes.append(f"frames for refsim animate: every {scene.snapshots_every} steps, up to "
-                              f"{self.frames.capacity} frames, {mb:.3g} MB (cap {MAX_FRAMES_MB:g} MB)")
+            self.notes.append(note)
         self._fit = None
         self.min_steps = int(math.ceil(self.transient_floor / dt)) if self.adaptive else 0
         self.check_every = max(50, self.max_steps // 200) if self.adaptive else self.max_steps

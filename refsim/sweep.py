@@ -561,11 +561,9 @@ def read_sweep(out) -> dict:
 MAX_MU_EFF = 1e6
 
 
-def physical_problem(res):
-    """Why the result ``res`` cannot be a physical run (a text), or None: ``mu_eff``, ``v_av``, ``f_p`` and
-    the channel width must be finite numbers > 0, ``mu_eff`` at most :data:`MAX_MU_EFF`, and ``mu_eff``
-    the (12) of the others, ``f_p w^2 / (12 v_av)``, to 1e-9 (what every refsim run writes); every other
-    number of the result a number or null, ``parameters`` and ``profile`` tables."""
+def kind_problem(res):
+    """Why a field of the result ``res`` is of the wrong kind (a text), or None: every number a number or
+    null, every table (``parameters``, ``profile``, ...) a table."""
     import dataclasses
     for f in dataclasses.fields(res):
         v = getattr(res, f.name, None)
@@ -573,6 +571,17 @@ def physical_problem(res):
             return f"{f.name} = {_short_repr(v)} (a number expected)"
         if f.type == "dict" and not isinstance(v, dict):
             return f"{f.name} = {_short_repr(v)} (a table expected)"
+    return None
+
+
+def physical_problem(res):
+    """Why the result ``res`` cannot be a physical run (a text), or None: its fields of the right kind
+    (:func:`kind_problem`); ``mu_eff``, ``v_av``, ``f_p`` and the channel width finite numbers > 0,
+    ``mu_eff`` at most :data:`MAX_MU_EFF`, and ``mu_eff`` the (12) of the others, ``f_p w^2 / (12 v_av)``,
+    to 1e-9 (what every refsim run writes)."""
+    kind = kind_problem(res)
+    if kind is not None:
+        return kind
     vals = {}
     for k in ("mu_eff", "v_av", "f_p", "channel_width"):
         v = getattr(res, k, None)

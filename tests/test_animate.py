@@ -5,7 +5,6 @@ import subprocess
 
 import numpy as np
 import pytest
-from PIL import Image
 
 import refsim
 from refsim import animate, cli, runner
@@ -63,6 +62,7 @@ def test_frames_beyond_the_cap_are_refused_before_any_work(tmp_path, capsys):
 
 
 def test_animate_writes_a_gif_of_the_asked_frames_and_a_still(run_dir, tmp_path, capsys):
+    Image = pytest.importorskip("PIL.Image", reason="Pillow (matplotlib's dependency) writes the GIF")
     gif = tmp_path / "a.gif"
     assert cli.main(["animate", str(run_dir), "--out", str(gif), "--frames", "4", "--fps", "5", "--field", "ux"]) == 0
     with Image.open(gif) as im:

@@ -32,10 +32,11 @@ def cmd_plot(a) -> int:
             res = Result.load(folder)
         except (OSError, ValueError, TypeError) as exc:
             raise SceneError("DIR", str(folder), f"a folder with a readable result.json ({exc})") from None
-        from ..sweep import physical_problem
+        from ..sweep import kind_problem, physical_problem
+        kind = kind_problem(res)
+        if kind is not None:
+            raise SceneError("result", str(folder / "result.json"), f"a result of refsim run ({kind})")
         problem = physical_problem(res)
-        if problem is not None and ("a number expected" in problem or "a table expected" in problem):
-            raise SceneError("result", str(folder / "result.json"), f"a result of refsim run ({problem})")
         if problem is not None:     # drawn as found, but said: a sweep's fit would leave it out
             print(f"note: {folder / 'result.json'} is not a physical run ({problem}); drawn as found, "
                   f"left out of a sweep's fit", file=sys.stderr)
