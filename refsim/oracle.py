@@ -538,6 +538,41 @@ def extrapolate(h, q):
     return float(q0), float(A), scatter
 
 
+def level_mu_rel(lay: Layout, cells_per_radius: float, *, fixed: bool = False, **experiments):
+    """mu_rel of ``lay`` on one mesh (``cells_per_radius`` cells per disk radius, harmonic averaging),
+    against the c = 0 channel on the same cells: ``(row, flow, mu0)`` with ``row`` the level's table
+    entry (cells per radius, h, nx, ny, mu_rel, flux).  Not extrapolated: a lower bound, and at
+    R/h = 8 the cheap control variate of :func:`control_variate_mean`."""
+    g = grid_for(lay, cells_per_radius)
+    mu0 = reference_mu_eff(lay, g)
+    flow = solve(lay, g, fixed=fixed, averaging="harmonic", **experiments)
+    row = {"cells_per_radius": float(cells_per_radius), "h": g.hy, "nx": g.nx, "ny": g.ny,
+           "mu_rel": flow.mu_eff / mu0, "flux": flow.q}
+    return row, flow, mu0
+
+
+def control_variate_mean(fine, paired, coarse) -> tuple[float, float]:
+    """The mean of an expensive quantity over layouts from a few expensive and many cheap values:
+    ``fine`` the extrapolated mu_rel of n layouts, ``paired`` the cheap (one coarse mesh) mu_rel of
+    the same n layouts, ``coarse`` the cheap mu_rel of N >= n layouts, the n first.  The difference
+    estimator  m = <coarse>_N + <fine - paired>_n  is unbiased for <fine> (each mean is), and when
+    the cheap value tracks the fine one (correlation 0.998 at R/h = 8) its variance
+        var(m) = s_c^2 / N + s_d^2 / n + 2 cov(c, d) / N
+    (s_c over the N cheap values, s_d and cov over the n pairs; the last term because the n paired
+    layouts are among the N) is far below s_f^2 / n.  Returns (m, its standard error)."""
+    fine, paired, coarse = (np.asarray(v, dtype=float) for v in (fine, paired, coarse))
+    n, N = len(fine), len(coarse)
+    if len(paired) != n or n < 2 or N < n:
+        raise ValueError(f"control_variate_mean: {n} fine, {len(paired)} paired and {N} coarse values "
+                         "(need n >= 2 fine values, as many paired, and at least as many coarse)")
+    if not np.array_equal(paired, coarse[:n]):
+        raise ValueError("control_variate_mean: the paired values must be the first n of the coarse ones")
+    d = fine - paired
+    cov = float(np.cov(paired, d, ddof=1)[0, 1])
+    var = coarse.var(ddof=1) / N + d.var(ddof=1) / n + 2.0 * cov / N
+    return float(coarse.mean() + d.mean()), float(np.sqrt(max(var, 0.0)))
+
+
 def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = False,
            progress=None, bond_gap: float | None = None, radius_offset: float = 0.0) -> OracleResult:
     """mu_rel of ``lay`` extrapolated in the mesh: a solve at each level of ``levels`` (cells per
@@ -555,11 +590,8 @@ def mu_rel(lay: Layout, *, levels=LEVELS, fixed: bool = False, bracket: bool = F
     n_solves = len(levels) + bool(bracket and not fixed)
     rows, flow = [], None
     for k in levels:
-        g = grid_for(lay, k)
-        mu0 = reference_mu_eff(lay, g)
-        flow = solve(lay, g, fixed=fixed, averaging="harmonic", **exp)
-        rows.append({"cells_per_radius": k, "h": g.hy, "nx": g.nx, "ny": g.ny, "mu_rel": flow.mu_eff / mu0,
-                     "flux": flow.q})
+        row, flow, mu0 = level_mu_rel(lay, k, fixed=fixed, **exp)
+        rows.append(row)
         if progress:
             progress(len(rows), n_solves, f"R/h = {k:g}: mu_rel {rows[-1]['mu_rel']:.5f}")
     value, _, scatter = extrapolate([r["h"] for r in rows], [r["mu_rel"] for r in rows])
