@@ -17,7 +17,7 @@ from .result import Result  # noqa: E402
 from .scene import Scene, SceneError, load_scene, validate  # noqa: E402
 from .simulation import DivergenceError, LeapFrog, Simulation  # noqa: E402
 from .api import make_scene, methods, resume, run  # noqa: E402
-from .theory import load_correlation  # noqa: E402
+from .correlation import load_correlation  # noqa: E402
 
 __all__ = ["run", "resume", "make_scene", "Scene", "SceneError", "Result", "Simulation", "LeapFrog",
            "ForceModel", "Integrator", "Thermostat", "Method", "RunInfo", "DivergenceError", "hookimpl",

@@ -50,11 +50,11 @@ def child(method: str, pickle_path: str, steps: int, reps: int, chunk: int, kern
     """Time refsim's whole step (pairs, forces, integration, thermostat; observers off)."""
     import numpy as np
     import refsim.forces
-    from refsim import kernels
+    from refsim import kernels, registry
     refsim.forces.CHUNK = chunk
     t0 = time.perf_counter()
     if kernels.resolve(kernel) == "compiled":
-        kernels.warm_up()
+        registry.warm_up()
     compile_s = time.perf_counter() - t0
     with open(pickle_path, "rb") as fh:
         sim = pickle.load(fh)
@@ -75,9 +75,8 @@ def child(method: str, pickle_path: str, steps: int, reps: int, chunk: int, kern
 
 def build(method: str, n: int, c: float, path: Path) -> int:
     import numpy as np
-    import refsim
-    from refsim.registry import get_method
-    sc = refsim.make_scene(method=method, n_particles=n, concentration=c, seed=0, steps=1)
+    from refsim.registry import get_method, make_scene
+    sc = make_scene(method=method, n_particles=n, concentration=c, seed=0, steps=1)
     sim = get_method(sc.method).build(sc, np.random.default_rng(0))
     sim.watch_every = 10                 # the divergence watch stays on, as in `refsim bench`
     sim.run(5)

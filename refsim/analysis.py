@@ -1,5 +1,8 @@
 """From time series and profiles to numbers with honest error bars (section 4 of the paper).
 
+Size: a library of independent estimators, each a function with its own tests and citation; its
+length is a count of estimators, not one tangled idea.
+
 * :func:`block_average` - mean and standard error of a correlated series (Flyvbjerg-Petersen
   blocking, plateau chosen by the rule of Lee et al. 2011).
 * :func:`integrated_autocorrelation_time` - Sokal's windowed estimator, FFT based.

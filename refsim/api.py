@@ -2,14 +2,21 @@
 (re-exported by :mod:`refsim`).  The command line (:mod:`refsim.cli`) calls these, nothing else."""
 from __future__ import annotations
 
+import numbers
+from contextlib import nullcontext
+
+from . import runner
+from .plan import plan_fields
+from .registry import get_method
 from .registry import make_scene  # noqa: F401  (a validated scene for an installed method)
+from .registry import methods as _m
 from .result import Result
 from .scene import SceneError
+from .storage import as_path, check_out_folder, folder_lock, writable_folder
 
 
 def methods() -> dict:
     """Installed methods: ``{name: plugin_name}``."""
-    from .registry import methods as _m
     return {k: v[1] for k, v in _m().items()}
 
 
@@ -35,9 +42,6 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         standard error ``rtol`` at the least predicted cost; an rtol out of reach raises
         :class:`SceneError` before any work.  Ignored for runs of fixed ``steps`` or ``time``.
     """
-    from .registry import get_method
-    from .runner import run_method
-    from .storage import as_path, check_out_folder, folder_lock, writable_folder
     checkpoint_every, progress = _checkpoint_every(checkpoint_every), _progress(progress)
     if out is not None:
         out = as_path(out, "out")
@@ -45,10 +49,10 @@ def run(scene=None, *, out=None, progress=None, checkpoint_every=None, overwrite
         _, fields = _plan_fields(scene, fields)
     sc = make_scene(scene, **fields)
     if out is None:
-        return run_method(get_method(sc.method), sc, progress=progress, checkpoint_every=checkpoint_every)
+        return runner.run_method(get_method(sc.method), sc, progress=progress, checkpoint_every=checkpoint_every)
     with folder_lock(writable_folder(out)):    # then the checks see no other run's files half-way
         check_out_folder(out, sc, overwrite)
-        return run_method(get_method(sc.method), sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
+        return runner.run_method(get_method(sc.method), sc, progress=progress, out=out, checkpoint_every=checkpoint_every)
 
 
 def plan(scene=None, **fields):
@@ -60,20 +64,16 @@ def plan(scene=None, **fields):
 
 
 def _plan_fields(scene, fields):
-    from .plan import plan_fields
     return plan_fields(scene, **fields)
 
 
 def resume(out, *, progress=None, checkpoint_every=None) -> Result:
     """Continue a stopped run from its folder; the result equals an uninterrupted run's.  The folder is
     locked meanwhile (:func:`refsim.storage.folder_lock`): a second run or resume in it is refused."""
-    from contextlib import nullcontext
-    from .runner import resume as _resume
-    from .storage import as_path, folder_lock
     checkpoint_every, progress = _checkpoint_every(checkpoint_every), _progress(progress)
     out = as_path(out, "resume")
     with folder_lock(out) if out.is_dir() else nullcontext():   # a missing folder: the runner says so
-        return _resume(out, progress=progress, checkpoint_every=checkpoint_every)
+        return runner.resume(out, progress=progress, checkpoint_every=checkpoint_every)
 
 
 def _progress(progress):
@@ -85,7 +85,6 @@ def _progress(progress):
 
 def _checkpoint_every(k):
     """None, or a whole number of steps >= 1 (0 would silently switch checkpoints off)."""
-    import numbers
     if k is None:
         return None
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:

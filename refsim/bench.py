@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import api, registry, theory
+from .plan import accuracy_study, is_accuracy_row
 
 SIZES = (2500, 10000, 40000)
 LARGE = (160000,)
@@ -32,12 +33,12 @@ def throughput_case(method: str, n_particles: int, concentration: float, seconds
     pair kernel ``kernel`` (:mod:`refsim.kernels`).  ``compile_seconds`` is the compiled kernel's
     first call apart (numba compiling its functions, or loading them from its on-disk cache: run in a
     fresh process, this is what a run pays once at its start); 0 for the NumPy kernel."""
-    from refsim import kernels
+    from refsim import kernels, registry
     from refsim.registry import get_method
     t_compile = time.perf_counter()
     used = kernels.resolve(kernel)
     if used == "compiled":
-        kernels.warm_up()
+        registry.warm_up()
     t_compile = time.perf_counter() - t_compile if used == "compiled" else 0.0
     sc = api.make_scene(method=method, n_particles=n_particles, concentration=concentration, seed=seed,
                            steps=1)
@@ -74,14 +75,15 @@ def _isolated(fn, *args, **kw):
         return ex.submit(fn, *args, **kw).result()
 
 
-def throughput(methods=("pd", "sph"), sizes=SIZES, concentrations=(0.0, 0.15), seconds=5.0, progress=None,
+def throughput(methods=None, sizes=SIZES, concentrations=(0.0, 0.15), seconds=5.0, progress=None,
                kernels=("numpy",)):
-    """:func:`throughput_case` for every method x N x c x kernel, each in a fresh process.  A (method, N, c) the
-    method refuses (its ``validate``) is left out; a method that can run none of the concentrations
+    """:func:`throughput_case` for every method (None: every installed particle method,
+    :func:`refsim.registry.particle_methods`) x N x c x kernel, each in a fresh process.  A (method, N, c)
+    the method refuses (its ``validate``) is left out; a method that can run none of the concentrations
     (a fluid-only plugin at c > 0) is measured at c = 0 instead."""
     from .scene import SceneError
     rows = []
-    for m in methods:
+    for m in (registry.particle_methods() if methods is None else methods):
         for n in sizes:
             cases = []
             for c in dict.fromkeys(list(concentrations) + [0.0]):
@@ -151,34 +153,40 @@ def stderr_curve(method: str, concentration: float, n_particles: int, seed: int 
     return rows
 
 
-#: (method, concentration, N, run length in relaxation times) of the standard-error curves
-WP_QUICK = (("pd", 0.0, 900, 3.0), ("pd", 0.0, 1600, 3.0), ("pd", 0.15, 1024, 4.5), ("pd", 0.15, 1600, 4.5),
-            ("sph", 0.15, 900, 4.5), ("sph", 0.15, 1600, 4.5))
-WP_FULL = (("pd", 0.0, 900, 4.0), ("pd", 0.0, 2500, 3.0), ("pd", 0.0, 10000, 1.2),
-           ("pd", 0.15, 1024, 6.0), ("pd", 0.15, 2500, 4.5),
-           ("sph", 0.15, 900, 6.0), ("sph", 0.15, 2500, 4.5))
-#: (method, concentration, N, length in tau, seeds) of the seed-scatter check
-SEEDS_QUICK = (("pd", 0.0, 900, 3.0, (1, 2, 3)),)
-SEEDS_FULL = (("pd", 0.0, 900, 4.0, (1, 2, 3, 4)), ("pd", 0.15, 1024, 4.5, (1, 2, 3)))
+def tables(quick: bool = True) -> dict:
+    """The cases of :func:`work_precision` from the installed methods' :class:`refsim.presets.BenchCases`
+    (size ``"quick"`` or ``"full"``), methods in rank order (:func:`refsim.registry.presets`):
+    ``{"stderr": ((method, concentration, N, run length in relaxation times), ...),
+    "seed_scatter": ((method, concentration, N, length in tau, seeds), ...),
+    "c0_accuracy": ((method, N, dt_factor or None), ...)}``."""
+    size = "quick" if quick else "full"
+    methods = registry.presets()
+    return {study: tuple((m, *case) for m, p in methods.items() for case in getattr(p.bench, study).get(size, ()))
+            for study in ("stderr", "seed_scatter", "c0_accuracy")}
 
 
-def sph_accuracy(n_particles: int, dt_factor=None, rtol: float = 0.01) -> dict:
-    """SPH at c = 0 to steady state: error of mu_eff (12) against the prescribed viscosity and RMS
-    error of the profile against the Poiseuille profile (9), with the CPU seconds spent."""
+def c0_accuracy(method: str, n_particles: int, dt_factor=None, rtol: float = 0.01) -> dict:
+    """A method that prescribes its viscosity (:attr:`refsim.presets.BenchCases.viscosity`) at c = 0 to
+    steady state: error of mu_eff (12) against the prescribed viscosity and RMS error of the profile
+    against the Poiseuille profile (9), with the CPU seconds spent (``study = <method>_c0_accuracy``)."""
+    from .scene import SceneError
+    offered = registry.presets().get(method)
+    viscosity = offered.bench.viscosity if offered is not None else None
+    if viscosity is None:
+        raise SceneError("method", method, "a method that prescribes its viscosity (refsim.presets.BenchCases.viscosity)")
     t0 = time.process_time()
-    r = api.run(method="sph", concentration=0.0, n_particles=n_particles, seed=0, dt_factor=dt_factor,
-                   until_steady=True, rtol=rtol)
+    r = api.run(method=method, concentration=0.0, n_particles=n_particles, seed=0, dt_factor=dt_factor,
+                until_steady=True, rtol=rtol)
     cpu = time.process_time() - t0
-    nu = r.parameters.get("nu")
-    rho = r.parameters.get("rho0", 1.0)
+    mu, tau = viscosity(r.parameters)
     y = np.asarray(r.profile["y"]) - 0.5 * r.channel_width
     v = np.asarray(r.profile["v"])
-    exact = theory.poiseuille_profile(y, r.channel_width, r.f_p, nu * rho, 1.0)
-    return {"study": "sph_c0_accuracy", "method": "sph", "concentration": 0.0, "n_particles": r.n_particles,
+    exact = theory.poiseuille_profile(y, r.channel_width, r.f_p, mu, 1.0)
+    return {"study": accuracy_study(method), "method": method, "concentration": 0.0, "n_particles": r.n_particles,
             "n_total": r.n_total, "seed": 0, "dt": r.dt, "dt_factor": dt_factor if dt_factor is not None else "auto",
-            "tau": r.parameters.get("viscous_time", ""), "time": r.time, "cpu_seconds": cpu, "steady_from_time": r.steady_from_time,
+            "tau": tau, "time": r.time, "cpu_seconds": cpu, "steady_from_time": r.steady_from_time,
             "window_time": r.time - r.steady_from_time, "mu_eff": r.mu_eff,
-            "mu_eff_stderr_rel": r.mu_eff_stderr / r.mu_eff, "mu_rel_error": r.mu_eff / (nu * rho) - 1.0,
+            "mu_eff_stderr_rel": r.mu_eff_stderr / r.mu_eff, "mu_rel_error": r.mu_eff / mu - 1.0,
             "profile_rms_error": float(np.sqrt(np.mean((v - exact) ** 2)) / exact.max())}
 
 
@@ -200,15 +208,15 @@ def seed_scatter(method, concentration, n_particles, length_tau, seeds) -> dict:
 
 
 def work_precision(quick: bool = True, out=None, progress=None) -> list[dict]:
-    """Speed against error.
+    """Speed against error, over the cases of :func:`tables` (the built-ins: SPH's accuracy at c = 0,
+    PD at c = 0 and PD and SPH at c = 0.15, PD's seed scatter).
 
-    * SPH at c = 0 (``study = sph_c0_accuracy``): error of mu_eff (12) against the prescribed
-      viscosity and RMS profile error against (9), against CPU seconds, over N and the
+    * ``study = <method>_c0_accuracy`` (:func:`c0_accuracy`): error of mu_eff (12) against the
+      prescribed viscosity and RMS profile error against (9), against CPU seconds, over N and the
       time-step factor (runs to steady state).
-    * PD at c = 0 and PD and SPH at c = 0.15 (``study = stderr``): one run per (method, c, N)
-      gives the whole curve of the relative standard error of mu_eff against CPU seconds
-      (:func:`stderr_curve`); with the c = 0 run at the same N, also mu_rel = mu_eff(c) / mu_eff(0)
-      and its relative standard error sqrt(r_c^2 + r_0^2).
+    * ``study = stderr``: one run per (method, c, N) gives the whole curve of the relative standard
+      error of mu_eff against CPU seconds (:func:`stderr_curve`); with the c = 0 run at the same N,
+      also mu_rel = mu_eff(c) / mu_eff(0) and its relative standard error sqrt(r_c^2 + r_0^2).
     * ``study = seed_scatter``: the scatter of mu_eff over seeds against the reported error.
 
     Every number is measured (``time.process_time`` of this process).  Rows share one set of
@@ -220,18 +228,18 @@ def work_precision(quick: bool = True, out=None, progress=None) -> list[dict]:
         rows.append(r)
         if progress:
             progress(r)
-    acc = ((900, None), (1600, None)) if quick else ((900, None), (2500, None), (900, 0.02), (2500, 0.02))
-    for n, fac in acc:
-        keep(sph_accuracy(n, fac, rtol=0.01 if quick else 0.003))
-    for m, c, n, length in (WP_QUICK if quick else WP_FULL):
+    cases = tables(quick)
+    for m, n, fac in cases["c0_accuracy"]:
+        keep(c0_accuracy(m, n, fac, rtol=0.01 if quick else 0.003))
+    for m, c, n, length in cases["stderr"]:
         for r in stderr_curve(m, c, n, seed=1, length_tau=length):
             keep(r)
-    for m, c, n, length, seeds in (SEEDS_QUICK if quick else SEEDS_FULL):
+    for m, c, n, length, seeds in cases["seed_scatter"]:
         keep(seed_scatter(m, c, n, length, seeds))
     # mu_rel at c = 0.15 where a c = 0 run of the same method and N exists (its final estimate)
     ref = {}
     for r in rows:
-        if r["concentration"] == 0.0 and r.get("study") in ("stderr", "sph_c0_accuracy") and \
+        if r["concentration"] == 0.0 and (r.get("study") == "stderr" or is_accuracy_row(r)) and \
                 r.get("dt_factor", "auto") == "auto":
             ref[(r["method"], r["n_particles"])] = r       # the last (longest) one wins
     for r in rows:
@@ -318,20 +326,25 @@ def plot_work_precision(rows, out: Path) -> None:
                  "where the runner may stop; faint: shorter windows; * = scatter over seeds)", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    acc = [r for r in rows if r["study"] == "sph_c0_accuracy"]
-    for fac, mk in (("auto", "o"), (0.02, "s")):
-        sel = sorted((r for r in acc if str(r["dt_factor"]) == str(fac)), key=lambda r: r["cpu_seconds"])
-        if not sel:
-            continue
-        x = [r["cpu_seconds"] for r in sel]
-        lab = "default dt" if fac == "auto" else f"dt = {fac} t*"
-        bx.loglog(x, [abs(r["mu_rel_error"]) + 1e-6 for r in sel], mk + "-", label=f"|mu_eff / mu - 1|, {lab}")
-        bx.loglog(x, [r["profile_rms_error"] for r in sel], mk + "--", label=f"RMS profile error / v_max, {lab}")
-        for r in sel:
-            bx.annotate(f"N={r['n_particles']}", (r["cpu_seconds"], r["profile_rms_error"]), fontsize=7)
+    acc = [r for r in rows if is_accuracy_row(r)]
+    acc_methods = list(dict.fromkeys(r["method"] for r in acc))
+    for m in acc_methods:
+        for fac, mk in (("auto", "o"), (0.02, "s")):
+            sel = sorted((r for r in acc if r["method"] == m and str(r["dt_factor"]) == str(fac)),
+                         key=lambda r: r["cpu_seconds"])
+            if not sel:
+                continue
+            x = [r["cpu_seconds"] for r in sel]
+            lab = ("default dt" if fac == "auto" else f"dt = {fac} t*") + \
+                (f", {registry.label(m)}" if len(acc_methods) > 1 else "")
+            bx.loglog(x, [abs(r["mu_rel_error"]) + 1e-6 for r in sel], mk + "-", label=f"|mu_eff / mu - 1|, {lab}")
+            bx.loglog(x, [r["profile_rms_error"] for r in sel], mk + "--", label=f"RMS profile error / v_max, {lab}")
+            for r in sel:
+                bx.annotate(f"N={r['n_particles']}", (r["cpu_seconds"], r["profile_rms_error"]), fontsize=7)
     bx.set_xlabel("CPU seconds (one core)")
     bx.set_ylabel("relative error")
-    bx.set_title("SPH, c = 0: error against (9) and the prescribed viscosity", fontsize=9)
+    bx.set_title(f"{', '.join(registry.label(m) for m in acc_methods)}, c = 0: error against (9) and the "
+                 "prescribed viscosity", fontsize=9)
     bx.grid(True, which="both", alpha=0.3)
     bx.legend(fontsize=7)
     fig.tight_layout()

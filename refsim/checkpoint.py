@@ -1,5 +1,8 @@
 """Data-only checkpoints: the state of a running :class:`refsim.runner.Run` without any code.
 
+Size: one module on purpose. It is one file format: the writer and the verifying reader must change
+together, line for line; split, a change to one could silently break the other.
+
 A checkpoint is one ``.npz`` file (written whole or not at all, :func:`refsim.storage.atomic_write`),
 holding
 
@@ -42,7 +45,6 @@ can be wrong, but no code named or carried by the file is ever run.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import os
@@ -53,8 +55,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Scene, SceneError
-from .storage import atomic_write
+from .pairs import Pairs
+from .scene import Scene, SceneError, scene_from_mapping, validate
+from .storage import atomic_write, open_regular
+from .version import __version__
 
 FORMAT = "refsim-checkpoint"
 #: bump when the layout of the file or of the state tree changes: older files are then refused
@@ -105,6 +109,12 @@ def scene_hash(scene) -> str:
 
 def _type_name(cls) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
+
+
+#: classes that moved since checkpoints were first written: the name an older checkpoint records ->
+#: the class's name now (refsim 0.2: the stripe thermostat (16) became core physics), so that a
+#: checkpoint written before the move resumes
+MOVED = {"refsim_pd.thermostat.StripeBerendsen": "refsim.thermostat.StripeBerendsen"}
 
 
 def _declared(cls, attr: str) -> frozenset:
@@ -177,7 +187,6 @@ def _short(v) -> str:
 
 
 def _pairs_type():
-    from .pairs import Pairs
     return Pairs
 
 
@@ -270,7 +279,6 @@ def save(path, root, scene, **info) -> None:
     JSON numbers shown by :func:`read` (step, time)."""
     w = _Writer()
     tree = w.encode(root, "run")
-    from .version import __version__
     meta = {"format": FORMAT, "version": FORMAT_VERSION, "refsim_version": __version__,
             "scene": json.loads(json.dumps(scene.to_dict())), "scene_hash": scene_hash(scene),
             "info": info, "tree": tree,
@@ -351,7 +359,6 @@ def read(path) -> Checkpoint:
 
 
 def _read(path: Path) -> Checkpoint:
-    from .storage import open_regular
     try:                       # a regular file only: a FIFO would hang, a device never end
         fh = open_regular(path, None, "checkpoint")
     except OSError as exc:
@@ -413,7 +420,6 @@ def _read_open(path: Path, fh) -> Checkpoint:
     if not isinstance(digest, str) or _digest(meta, arrays) != digest:
         raise CheckpointError(path, "content hash mismatch: the file was changed or damaged after it "
                               "was written")
-    from .scene import scene_from_mapping, validate
     try:
         scene = validate(scene_from_mapping(meta.get("scene")))
     except SceneError as exc:
@@ -605,6 +611,7 @@ class _Restorer:
 
     def _object(self, fresh, node, path):
         name, state = node["object"], node.get("state")
+        name = MOVED.get(name, name) if isinstance(name, str) else name
         if fresh is None or fresh is _ABSENT or _type_name(type(fresh)) != name:
             have = "nothing" if fresh is None or fresh is _ABSENT else f"a {_type_name(type(fresh))}"
             raise _Mismatch(f"{path}: a {name} where a fresh build has {have}")

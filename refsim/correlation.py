@@ -13,7 +13,7 @@ correlation"), plus a CSV beside it for spreadsheets::
                              (13) at the swept concentrations, interpolated piecewise linearly in c
                              (n) and in c for ln M ]}
 
-:func:`load` (also :func:`refsim.theory.load_correlation` and :func:`refsim.load_correlation`) reads it back as a :class:`Correlation`,
+:func:`load` (also :func:`load_correlation`, which is :func:`refsim.load_correlation`) reads it back as a :class:`Correlation`,
 ``corr(c) -> mu_s/mu_f``.  The file is data only: it is parsed with :func:`json.loads` (NaN and
 Infinity refused), never evaluated; a formula in it is text for people, the loader knows each model
 by its name.  Outside the fitted range of c the loader refuses (:class:`OutOfRangeError`): refsim
@@ -284,3 +284,20 @@ def load(path, *, method=_ANY, n_particles=_ANY, body_force=_ANY) -> Correlation
                     n_particles=n_particles, body_force=body_force)
     tables = [t for t in doc["power_law"] if (t["method"], t["n_particles"]) == (entry["method"], entry["n_particles"])]
     return Correlation(entry, tables[0] if tables else None, doc, path)
+
+
+def load_correlation(path, **select) -> Correlation:
+    """Load a viscosity correlation written by ``refsim fit SWEEP --export FILE.json``.
+
+    Returns a :class:`refsim.correlation.Correlation` ``corr``: ``corr(c)`` is mu_s(c)/mu_f by the
+    fitted 1 + 2c + k c^3 (the form of (34)), ``corr.stderr(c)`` its standard error; where the file
+    holds a power-law table of (13) for the same method and N, ``corr.n(c)``, ``corr.M(c)`` (and
+    ``n_stderr``, ``M_stderr``) interpolate it (n and ln M piecewise linear in c).  A concentration
+    outside the fitted range raises :class:`refsim.correlation.OutOfRangeError` (no extrapolation).
+
+    ``select``: ``method=``, ``n_particles=``, ``body_force=`` (None: the method's default), needed
+    when the file holds several fits.  An unreadable file, another schema, an unknown schema version
+    or a selection matching none or several fits raises :class:`refsim.correlation.CorrelationError`
+    (a ValueError).  The file is parsed as JSON only, never evaluated.
+    """
+    return load(path, **select)

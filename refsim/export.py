@@ -11,8 +11,19 @@ from pathlib import Path
 import numpy as np
 
 from . import api
-from .correlation import (CSV_COLUMNS, CUBIC_MODEL, DESCRIPTION, POWER_LAW_MODEL, SCHEMA, SCHEMA_VERSION,
-                          _finite)
+from . import sweep as sw
+from .correlation import (
+    CSV_COLUMNS,
+    CUBIC_MODEL,
+    DESCRIPTION,
+    POWER_LAW_MODEL,
+    SCHEMA,
+    SCHEMA_VERSION,
+    _finite,
+)
+from .scene import SceneError
+from .storage import _is_regular, atomic_write_bytes, atomic_write_json
+from .version import __version__
 
 
 def check_export_path(path) -> Path:
@@ -20,7 +31,6 @@ def check_export_path(path) -> Path:
 
     It must end in ``.json``, not be a folder, and lie in an existing folder this process may write to;
     the CSV beside it (same stem, ``.csv``) must not be a folder either."""
-    from .scene import SceneError
     p = Path(path)
     if p.suffix.lower() != ".json" or not p.stem:
         raise SceneError("--export", str(path), "a file name ending in .json (the CSV is written beside it)")
@@ -44,7 +54,6 @@ def check_export_path(path) -> Path:
 
 def _is_export_csv(path) -> bool:
     """``path`` is a regular file (not a link) starting with the header line refsim's export CSV has."""
-    from .storage import _is_regular
     if not _is_regular(path):
         return False
     head = ",".join(CSV_COLUMNS) + "\n"
@@ -90,8 +99,6 @@ def _radius_ratio(results, kws) -> float:
 def build(sweep_dir, fits=None, notes=None, include_unfinished=False) -> dict:
     """The export document of the sweep in ``sweep_dir`` (``fits``: :func:`refsim.sweep.fit_sweep`'s
     answer, computed if not given).  Fits that could not be made are left out and told in ``notes``."""
-    from .version import __version__
-    from . import sweep as sw
     notes = [] if notes is None else notes
     spec = sw.read_sweep(sweep_dir)
     if fits is None:
@@ -209,7 +216,6 @@ def build(sweep_dir, fits=None, notes=None, include_unfinished=False) -> dict:
         power.append(entry)
 
     if not rel and not power:
-        from .scene import SceneError
         raise SceneError("sweep folder", str(sweep_dir), "a sweep with finished runs at c = 0 and c > 0 "
                          "(nothing to export: no fit could be made)")
     return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "refsim_version": __version__,
@@ -255,7 +261,6 @@ def to_csv(doc) -> str:
 def export(sweep_dir, path, fits=None, notes=None, include_unfinished=False) -> tuple[Path, Path]:
     """Write the correlation of the sweep in ``sweep_dir`` to ``path`` (JSON) and ``path`` with suffix
     ``.csv``, each atomically (the CSV first, so a whole JSON means both were written).  Returns both paths."""
-    from .storage import atomic_write_bytes, atomic_write_json
     path = check_export_path(path)
     doc = build(sweep_dir, fits=fits, notes=notes, include_unfinished=include_unfinished)
     csv_path = path.with_suffix(".csv")

@@ -28,7 +28,7 @@ attribute is ``checkpoint_transient``), and :func:`record` says in ``result.json
 """
 from __future__ import annotations
 
-from .scene import KERNELS  # noqa: F401  ("numpy", "compiled", "auto")
+from .scene import SceneError, check_kernel
 
 _NUMBA = None          # None: not tried; False: not importable; else the module
 
@@ -56,11 +56,9 @@ def missing_message() -> str:
 
 def resolve(kernel: str) -> str:
     """``"numpy"`` or ``"compiled"`` for the run option ``kernel`` (see the module docstring);
-    raises :class:`refsim.SceneError` for ``"compiled"`` without numba or an unknown name."""
-    from .scene import SceneError
-    if kernel not in KERNELS:
-        raise SceneError("kernel", kernel, f"one of {', '.join(KERNELS)}")
-    if kernel == "numpy":
+    raises :class:`refsim.SceneError` for ``"compiled"`` without numba or an unknown name
+    (:func:`refsim.scene.check_kernel`)."""
+    if check_kernel(kernel) == "numpy":
         return "numpy"
     if numba_module() is None:
         if kernel == "compiled":
@@ -100,16 +98,11 @@ def record(sim) -> dict:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's on-disk cache) every compiled twin on a tiny input; returns the
-    seconds it took (the first-call cost ``refsim bench`` reports apart from the step time)."""
+    """Compile (or load from numba's on-disk cache) the core's compiled twins (:mod:`refsim.compiled`)
+    on a tiny input; returns the seconds it took.  :func:`refsim.registry.warm_up` adds each installed
+    method's."""
     import time
     t0 = time.perf_counter()
     from . import compiled
     compiled.warm_up()
-    try:
-        from refsim_sph import compiled as sph_compiled
-        sph_compiled.warm_up()
-    except ImportError:                   # the sph plugin is not installed
-        pass
     return time.perf_counter() - t0
-

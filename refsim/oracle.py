@@ -1,6 +1,10 @@
 """The Stokes oracle: steady creeping flow of the channel scene's disks, on a grid that shares nothing
 with the particle methods.
 
+Size: one module on purpose. The solver is one idea, layout -> grid -> operators -> solve ->
+extrapolation, whose pieces share one grid convention (staggered cells, area fractions); split, each
+piece would import the private geometry of the others.
+
 The problem is the paper's channel (section 4) without particles: a periodic channel of length L,
 no-slip walls at ``y = 0`` and ``y = w`` (the planes refsim's ``w`` of (12) names), a body force g
 along x on every unit of mass, and N_p rigid disks of radius R and density ``rho_p = r rho_f`` (30)
@@ -33,6 +37,7 @@ The discrete equations are the minimum of the dissipation functional
 from __future__ import annotations
 
 import csv
+import json
 import math
 import resource
 import time
@@ -42,8 +47,15 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
-from .scene import SceneError
+from .channel import place_disks
+from .checkpoint import read as read_checkpoint
+from .registry import get_method, make_scene
+from .runner import build_checked, load_checkpoint
+from .scene import SceneError, saved_scene
+from .storage import CHECKPOINT, read_json
 
 #: viscosity of the disks over the fluid's (the issue's >= 1e4; 1e6 changes mu_rel by < 1e-4)
 VISCOSITY_RATIO = 1e4
@@ -154,7 +166,6 @@ def _pairs_within(c, reach, L) -> np.ndarray:
     """The pairs (i < j) of centres ``c`` closer than ``reach`` (minimum image along the periodic x)."""
     if len(c) < 2:
         return np.zeros((0, 2), int)
-    from scipy.spatial import cKDTree
     tree = cKDTree(np.column_stack([c[:, 0] % L, c[:, 1] - c[:, 1].min()]),
                    boxsize=[L, float(np.ptp(c[:, 1])) + 2 * reach + 1.0])
     return tree.query_pairs(reach * (1 - 1e-12), output_type="ndarray")
@@ -411,7 +422,6 @@ def clusters(lay: Layout, bond_gap: float | None = None, radius_offset: float = 
     p = _pairs_within(lay.centres, reach, lay.length)
     if not len(p):
         return np.arange(n)
-    from scipy.sparse.csgraph import connected_components
     g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(n, n))
     return connected_components(g, directed=False)[1]
 
@@ -436,7 +446,6 @@ def _rigid_map(lay: Layout, g: Grid, fixed: bool, R: float, labels: np.ndarray):
     off = np.zeros((n_d, 2))
     n_b = int(labels.max()) + 1 if n_d else 0
     if n_d:
-        from scipy.spatial import cKDTree
         jj, ii = np.divmod(np.arange(n_in), nx)
         px, py = ii * hx, (jj + 1) * hy
         tree = cKDTree(np.column_stack([lay.centres[:, 0] % L, lay.centres[:, 1]]),
@@ -614,7 +623,6 @@ def fresh_layout(concentration: float, seed: int, *, width: float = 60.0, radius
     method's equilibration: :func:`refsim.channel.place_disks` with the gaps the runs use (half the
     member spacing a = R / radius_over_a), in the square box L = w, from ``default_rng(seed)``
     (a run's first draws)."""
-    from .channel import place_disks
     R = radius_ratio * width
     a = R / radius_over_a
     n = int(round(concentration * width * width / (math.pi * R * R)))
@@ -626,7 +634,6 @@ def band(path=None) -> list:
     """The committed oracle band of figure 6 (``refsim/data/oracle_band.json``: <mu_rel> over fresh
     layouts per concentration, with n, the standard error across layouts and how it was made), or
     [] when the file is absent."""
-    import json
     p = Path(__file__).parent / "data" / "oracle_band.json" if path is None else Path(path)
     if not p.is_file():
         return []
@@ -641,10 +648,6 @@ def layout_from_run(run_dir, at: float | None = None) -> Layout:
     checkpoint) by the run's own method, so after the method's placement and equilibration (the SPH
     build is cached).  ``at = t > 0``: the layout of the run's checkpoint, which must be at time t
     (to a time step).  Channel width w, length L and R are the run's."""
-    from .registry import get_method, make_scene
-    from .runner import build_checked
-    from .scene import saved_scene
-    from .storage import CHECKPOINT
     d = Path(run_dir)
     if not d.is_dir():
         raise SceneError("run folder", str(run_dir), "an existing refsim run folder")
@@ -655,21 +658,18 @@ def layout_from_run(run_dir, at: float | None = None) -> Layout:
             raise SceneError("at", at, "a time >= 0")
         if not ck.is_file():
             raise SceneError("at", at, f"0 (the run's start) or the time of a checkpoint, and {d} has none")
-        from .runner import load_checkpoint
         run = load_checkpoint(d)
         sim, sc = run.sim, run.scene
         if abs(sim.time - at) > 1.01 * sim.integrator.dt:
             raise SceneError("at", at, f"0 or {sim.time:.6g}, the time of the run's checkpoint")
     else:
         if res.is_file():
-            from .storage import read_json
             doc = read_json(res)
             scene = doc.get("scene") if isinstance(doc, dict) else None
             if not isinstance(scene, dict):
                 raise SceneError("run folder", str(res), "a result.json with its scene")
             sc = make_scene(**{k: v for k, v in saved_scene(scene).items() if v is not None})
         elif ck.is_file():
-            from .checkpoint import read as read_checkpoint
             sc = read_checkpoint(ck).scene
         else:
             raise SceneError("run folder", str(run_dir), "a folder with result.json or a checkpoint")

@@ -1,5 +1,8 @@
 """Neighbour pairs under the minimum image, with a Verlet skin.
 
+Size: the neighbour list and its two finders (kd-tree, cell list) keep one contract (the pair order
+the force sums depend on); they stay together.
+
 Pairs are stored as two index arrays ``i < j`` (no self pairs, each pair once).
 A :class:`NeighbourList` finds all pairs within ``cutoff + skin`` and reuses them
 until some particle has moved more than half the skin since the last build, so

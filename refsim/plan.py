@@ -1,5 +1,8 @@
 """Planning a run from the accuracy asked: ``refsim run --rtol R`` (issue 9, "Speed against error").
 
+Size: one model (the cost model, the variance law and its inversion for a given rtol); its
+functions share the measured tables and their interpolation.
+
 Each method declares its cost model (:class:`CostModel`, ``Method.cost_model``): measured numbers
 (for the built-ins the standard-error curves of ``refsim bench --work-precision``,
 docs/images/work_precision.csv) carried to other N by the scaling laws (21)-(28) of section 3.3:
@@ -47,6 +50,21 @@ N_MAX = 40_000
 CANDIDATES = tuple(k * k for k in (30, 32, 36, 40, 45, 50, 60, 70, 80, 90, 100, 120, 140, 160, 180, 200))
 #: Planned max_time over the predicted run length (a cap; the stopping rule ends the run).
 MAX_TIME_FACTOR = 2.0
+#: The concentration of the measured runs with disks (``refsim bench --work-precision``): their rows
+#: stand for every c > 0 (:attr:`CostModel.measured` has the keys 0.0 and this).
+WITH_DISKS = 0.15
+
+
+def accuracy_study(method: str) -> str:
+    """The ``study`` of a method's rows of the c = 0 accuracy study (:func:`refsim.bench.c0_accuracy`):
+    ``<method>_c0_accuracy``."""
+    return f"{method}_c0_accuracy"
+
+
+def is_accuracy_row(row) -> bool:
+    """Whether a row of ``refsim bench --work-precision`` is one of the c = 0 accuracy study."""
+    return row["study"] == accuracy_study(row["method"])
+
 @dataclass(frozen=True)
 class CostModel:
     """What :func:`plan_run` plans a method from: its measured standard-error curves and how they
@@ -156,17 +174,18 @@ def table_from_csv(path) -> dict:
 
 
 def table_from_rows(rows) -> dict:
-    """``{(method, c): {N: row}}`` (c = 0.0, or 0.15 for any c > 0) from the rows of
+    """``{(method, c): {N: row}}`` (c = 0.0, or :data:`WITH_DISKS` for any c > 0) from the rows of
     ``refsim bench --work-precision`` (:func:`refsim.bench.stderr_curve`; strings or numbers): per
-    (method, c, N) the end of the seed-1 curve, B and s the largest over its last third.  An SPH-like
-    ``sph_c0_accuracy`` row (a run that stops at its first check) counts with ``min_time`` = its time."""
+    (method, c, N) the end of the seed-1 curve, B and s the largest over its last third.  A row of the
+    c = 0 accuracy study (:func:`is_accuracy_row`: a run that stops at its first check) counts with
+    ``min_time`` = its time."""
     curves: dict = {}
     for r in rows:
-        if r["study"] == "sph_c0_accuracy" and str(r["dt_factor"]) == "auto":
+        if is_accuracy_row(r) and str(r["dt_factor"]) == "auto":
             r = dict(r, min_time=r["time"], build_cpu_seconds="0")   # stops at its first check
         elif r["study"] != "stderr" or str(r["seed"]) != "1":
             continue
-        key = (r["method"], 0.0 if float(r["concentration"]) == 0 else 0.15)
+        key = (r["method"], 0.0 if float(r["concentration"]) == 0 else WITH_DISKS)
         curves.setdefault(key, {}).setdefault(int(r["n_particles"]), []).append(r)
     out: dict = {}
     for key, by_n in curves.items():
@@ -238,7 +257,7 @@ def predict(method: str, concentration: float, rtol: float, n_particles: int, dt
     """The cost model at one N: dt, tau, start, window, total time, steps and CPU seconds."""
     model = model_of(method) if model is None else model
     disks = concentration > 0
-    data = model.measured[0.15 if disks else 0.0]
+    data = model.measured[WITH_DISKS if disks else 0.0]
     n = _lattice(n_particles)
     ref = _nearest(data, n)
     d = data[ref]
@@ -292,7 +311,7 @@ def plan_run(method: str, concentration: float, rtol: float, n_particles: int | 
     if not (isinstance(rtol, (int, float)) and 1e-4 <= rtol <= 0.5):
         raise SceneError("rtol", rtol, "a number in [0.0001, 0.5]")
     model = model_of(method) if model is None else model
-    data = model.measured.get(0.15 if concentration > 0 else 0.0)
+    data = model.measured.get(WITH_DISKS if concentration > 0 else 0.0)
     if not data:
         raise SceneError("concentration", concentration, f"a concentration {method}'s cost model has measured "
                          f"data for ({', '.join(f'c = {c:g}' for c in sorted(model.measured))})")
@@ -317,8 +336,8 @@ def plan_run(method: str, concentration: float, rtol: float, n_particles: int | 
         raise SceneError("rtol", rtol, f"{floor}: {method} at c = {concentration:g} needs about "
                          f"{best['cpu'] / 3600:.3g} CPU hours at {where} (window {best['window']:.3g} time units), "
                          f"over the cap of {max_cpu_seconds / 3600:.3g} CPU hours")
-    c_note = "" if concentration in (0.0, 0.15) else \
-        f" (the noise at c = {concentration:g} is taken from the measured c = 0.15 runs)"
+    c_note = "" if concentration in (0.0, WITH_DISKS) else \
+        f" (the noise at c = {concentration:g} is taken from the measured c = {WITH_DISKS:g} runs)"
     ext = "" if min(data) <= best["n"] <= max(data) else \
         f"; N = {best['n']} is outside the measured {min(data)}-{max(data)}, B and s extrapolated by the scaling laws"
     if n_particles is None and len(preds) > 1:

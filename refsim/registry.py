@@ -1,13 +1,16 @@
 """The plugin manager and the registries built from it."""
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import pluggy
 
-from . import hookspecs
+from . import hookspecs, kernels
+from .scene import set_default_method
 
 if TYPE_CHECKING:
+    from .presets import MethodPresets
     from .scene import Scene
 
 _PM = None
@@ -43,16 +46,17 @@ def unregister(plugin) -> None:
         pm.unregister(plugin)
 
 
-def _collect(hook_name: str) -> dict:
+def _collect(hook_name: str, key: str = "name") -> dict:
+    """``{obj.<key>: (obj, plugin_name)}`` of what every plugin returns from hook ``hook_name``."""
     pm = get_plugin_manager()
     hook = getattr(pm.hook, hook_name)
     found: dict = {}
     for impl in hook.get_hookimpls():
         plugin_name = pm.get_name(impl.plugin) or getattr(impl.plugin, "__name__", "?")
         for cls in impl.function() or []:
-            name = getattr(cls, "name", None)
+            name = getattr(cls, key, None)
             if not isinstance(name, str) or not name:
-                raise PluginError(f"plugin {plugin_name!r} registered {cls!r} without a 'name'")
+                raise PluginError(f"plugin {plugin_name!r} registered {cls!r} without a {key!r}")
             if name in found and found[name][0] is not cls:
                 raise PluginError(f"name {name!r} is registered twice: by plugin {found[name][1]!r} "
                                   f"and by plugin {plugin_name!r}")
@@ -75,6 +79,47 @@ def integrators() -> dict:
 
 def thermostats() -> dict:
     return _collect("refsim_register_thermostats")
+
+
+def presets() -> dict[str, MethodPresets]:
+    """``{method: MethodPresets}`` of every installed plugin (hook ``refsim_register_presets``,
+    :mod:`refsim.presets`), in the order the core's verbs list methods: by ``rank``, then name."""
+    from .presets import MethodPresets
+    found = _collect("refsim_register_presets", key="method")
+    installed = methods()
+    for name, (p, plugin_name) in found.items():
+        if not isinstance(p, MethodPresets):
+            raise PluginError(f"plugin {plugin_name!r} returned {p!r} from refsim_register_presets, not a "
+                              "refsim.presets.MethodPresets")
+        if name not in installed:
+            raise PluginError(f"plugin {plugin_name!r} offers presets of method {name!r}, which no plugin registers")
+    return {name: p for name, (p, _) in sorted(found.items(), key=lambda kv: (kv[1][0].rank, kv[0]))}
+
+
+def default_method() -> str | None:
+    """The method of a scene that names none (:attr:`refsim.Scene.method`): the one whose
+    :class:`~refsim.presets.MethodPresets` says ``default`` (None when none does)."""
+    named = [name for name, p in presets().items() if p.default]
+    if len(named) > 1:
+        raise PluginError(f"methods {' and '.join(map(repr, named))} are both declared the default method "
+                          "(MethodPresets.default): uninstall one of their plugins")
+    return named[0] if named else None
+
+
+set_default_method(default_method)
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's on-disk cache) every compiled twin on a tiny input: the core's
+    (:func:`refsim.kernels.warm_up`) and each installed method's (its
+    :attr:`refsim.presets.MethodPresets.warm_up`); returns the seconds it took (the first-call cost
+    ``refsim bench`` reports apart from the step time)."""
+    t0 = time.perf_counter()
+    kernels.warm_up()
+    for p in presets().values():
+        if p.warm_up is not None:
+            p.warm_up()
+    return time.perf_counter() - t0
 
 
 def get_method(method):
@@ -110,11 +155,14 @@ def particle_methods() -> list:
 
 def make_scene(scene=None, **fields) -> Scene:
     """A validated :class:`~refsim.scene.Scene` from a Scene, a TOML path, or keyword fields: the core's
-    checks of every field (:func:`refsim.scene.validate`), then the installed method's (its carriers
-    and :meth:`~refsim.interfaces.Method.validate`).  ``refsim.make_scene`` is this function.
+    checks of every field (:func:`refsim.scene.validate`; a scene without ``method`` runs
+    :func:`default_method`), whether its pair kernel can run here (:func:`refsim.kernels.resolve`: numba
+    missing for ``kernel = "compiled"`` is refused before any work), then the installed method's (its
+    carriers and :meth:`~refsim.interfaces.Method.validate`).  ``refsim.make_scene`` is this function.
 
     ``particles=`` is accepted as an alias of ``n_particles``.
     """
+    from .kernels import resolve
     from .scene import Scene, SceneError, load_scene, scene_from_mapping, validate
     if "particles" in fields:
         fields["n_particles"] = fields.pop("particles")
@@ -125,6 +173,8 @@ def make_scene(scene=None, **fields) -> Scene:
     else:
         sc = (scene if isinstance(scene, Scene) else load_scene(scene)).replace(**given)
     sc = validate(sc, methods=list(methods()))
+    if sc.kernel == "compiled":     # numba missing: refused before any work ("auto" imports no numba here)
+        resolve(sc.kernel)
     method = get_method(sc.method)
     if sc.carrier not in method.carriers:
         raise SceneError("carrier", sc.carrier,

@@ -1,12 +1,17 @@
 """``refsim reproduce``: the paper's figures 2-7 from sweeps, as PNG plus CSV.
 
+Size: one module on purpose. Each figure of the paper is a short function over the same presets and
+sweep folders; together they read as the paper's list of figures, which is what `refsim reproduce` is.
+
 Figures 4, 5 and 6 share one sweep (methods x concentrations x seeds at N particles) in
 ``DIR/sweep``; figure 7 adds the runs at 2N in ``DIR/sweep_2N``.  Everything goes through
 :func:`refsim.sweep.sweep`, so an interrupted ``reproduce`` resumes where it stopped and a
-second figure reuses the runs of the first.  The sizes live in :data:`PRESETS` only.
+second figure reuses the runs of the first.  The sizes live in :data:`PRESETS` only, assembled from
+the methods' parts of them (:func:`assemble_presets`, :mod:`refsim.presets`).
 """
 from __future__ import annotations
 
+import copy
 import csv
 import glob
 import io
@@ -25,84 +30,105 @@ from .storage import atomic_write_bytes
 from .analysis import fit_cubic
 from .summary import summary_rows, unfinished
 
-#: Every size of ``refsim reproduce``.  Keys matching :data:`refsim.sweep.RUN_FIELDS`
-#: (rtol, max_time, steps, time, init, dt_factor) are passed to every run; None = method default.
-PRESETS = {
-    "quick": {  # fig6 in about 10 min on a 2-core machine (README has the measured time)
-        "methods": ["pd", "sph"],
-        "particles": 1600,              # R = w/20 is then 2 lattice spacings
-        "seeds": 5,
-        "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
-        # per-run standard error asked; the figure's error bars are the scatter over the 5 seeds,
-        # which at N = 1600 is 4-8 % for PD (the disk arrangement), so a tighter rtol buys little
-        "rtol": 0.08,
-        "max_time": None,               # method default (a few relaxation times)
-        "init": "poiseuille",           # the paper's start; "suspension" biases PD toward (34) (see notes)
-        "fig4_concentrations": [0.15, 0.3],
-        "fig5_concentrations": [0.0, 0.15, 0.3],
-        "fig7_particles": 3200,
-        "fig7_seeds": 1,
-        "snapshot_concentrations": [0.15, 0.3],
-        "snapshot_steps": {"pd": 50, "sph": 0},   # figure 2: after 50 PD steps; figure 3: SPH after equilibration
-        # beyond the paper: SPH with a power-law carrier (8) at c = 0 against (9)-(13); N = 900 is 30 rows
-        "powerlaw_particles": 900,
-        "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
-        "powerlaw_forces": 4,          # body forces g0 2^(n (k - 2)), k = 0..3: v_av doubles each time
-        "powerlaw_rtol": 0.01,         # the start-up transient left is rtol/4 of v_av
-        # beyond the paper: the rheology above c = 0.3, n and M of (13) over a decade of body forces
-        # (the method's default g times these factors), fitted seed by seed; N = 1024 has R/a = 1.6
-        "rheology_particles": 1024,
-        "rheology_concentrations": [0.0, 0.3, 0.4, 0.5],
-        "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
-        "rheology_seeds": 3,
-        "rheology_rtol": 0.08,
-        # the power-law carrier (n = 0.5: a 2.5x smaller step, 60 s a run here) is in --full only: with
-        # it the quick figure would take 25 min instead of about 7 on the 2-core machine
-        "rheology_carriers": [{"method": "pd"}, {"method": "sph"}],
-    },
-    "full": {  # the paper's sizes, (30): N = 4e4, 5 seeds; figure 7 also at 8e4
-        "methods": ["pd", "sph"],
-        "particles": 40000,
-        "seeds": 5,
-        "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
-        "rtol": 0.01,
-        "max_time": None,
-        "init": "poiseuille",           # the paper's start
-        "fig4_concentrations": [0.15, 0.3],
-        "fig5_concentrations": [0.0, 0.15, 0.3],
-        "fig7_particles": 80000,
-        "fig7_seeds": 1,
-        "snapshot_concentrations": [0.15, 0.3],
-        "snapshot_steps": {"pd": 50, "sph": 0},
-        "powerlaw_particles": 2500,
-        "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
-        "powerlaw_forces": 4,
-        "powerlaw_rtol": 0.01,
-        "rheology_particles": 2500,
-        "rheology_concentrations": [0.0, 0.3, 0.35, 0.4, 0.45, 0.5],
-        "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
-        "rheology_seeds": 5,
-        "rheology_rtol": 0.03,
-        # a shear-thinning carrier's v_av grows as f_p^(1/n): at n = 0.5 the forces above g0 break the
-        # Mach limit 0.3 of weakly compressible SPH, so its decade lies below g0
-        "rheology_carriers": [{"method": "pd"}, {"method": "sph"},
-                              {"method": "sph", "carrier": "power-law", "behavior_index": 0.5,
-                               "force_factors": [0.1, 0.316227766017, 1.0]}],
-    },
-    "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
-        "methods": ["pd", "sph"],
-        # R/a = R/w sqrt(N) = 2, 3, 4, 5, 7, 10 (the paper's N = 4e4 is R/a = 10)
-        "resolution_particles": {"sph": [1600, 3600, 6400, 10000, 19600, 40000],
-                                 "pd": [1600, 3600, 6400, 10000]},
-        # the paper's own convergence check, R/a 10 -> 14 (N = 8e4) at c = 0.3: one seed, off the fit
-        "resolution_check": {"sph": {"particles": [80000], "concentrations": [0.0, 0.3], "seeds": 1}},
-        "seeds": 3,
-        "concentrations": [0.0, 0.15, 0.3],
-        "rtol": None,                   # the runs' default stopping rule (rtol 0.03)
-        "max_time": None,
-        "init": None,
-    },
-}
+def assemble_presets(methods: dict) -> dict:
+    """Every size of ``refsim reproduce`` (:data:`PRESETS`) from the methods' parts of it, ``methods`` =
+    :func:`refsim.registry.presets` (``{method: MethodPresets}`` in rank order; :mod:`refsim.presets`): a
+    method is in a preset's ``methods`` when it has a :class:`~refsim.presets.PresetPart` of it, which
+    gives its ``snapshot_steps``, ``rheology_carriers``, ``resolution_particles`` and ``resolution_check``.
+    Keys matching :data:`refsim.sweep.RUN_FIELDS` (rtol, max_time, steps, time, init, dt_factor) are
+    passed to every run; None = method default."""
+    def parts(preset):
+        return [(m, copy.deepcopy(p.reproduce[preset])) for m, p in methods.items() if preset in p.reproduce]
+
+    def carriers(preset):
+        return [{"method": m, **e} for m, part in parts(preset) for e in part.rheology_carriers]
+    return {
+        "quick": {  # fig6 in about 10 min on a 2-core machine (README has the measured time)
+            "methods": [m for m, _ in parts("quick")],
+            "particles": 1600,              # R = w/20 is then 2 lattice spacings
+            "seeds": 5,
+            "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
+            # per-run standard error asked; the figure's error bars are the scatter over the 5 seeds,
+            # which at N = 1600 is 4-8 % for PD (the disk arrangement), so a tighter rtol buys little
+            "rtol": 0.08,
+            "max_time": None,               # method default (a few relaxation times)
+            "init": "poiseuille",           # the paper's start; "suspension" biases PD toward (34) (see notes)
+            "fig4_concentrations": [0.15, 0.3],
+            "fig5_concentrations": [0.0, 0.15, 0.3],
+            "fig7_particles": 3200,
+            "fig7_seeds": 1,
+            "snapshot_concentrations": [0.15, 0.3],
+            "snapshot_steps": {m: part.snapshot_steps for m, part in parts("quick")},   # figures 2-3
+            # beyond the paper: the power-law carrier (8) at c = 0 against (9)-(13); N = 900 is 30 rows
+            "powerlaw_particles": 900,
+            "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
+            "powerlaw_forces": 4,          # body forces g0 2^(n (k - 2)), k = 0..3: v_av doubles each time
+            "powerlaw_rtol": 0.01,         # the start-up transient left is rtol/4 of v_av
+            # beyond the paper: the rheology above c = 0.3, n and M of (13) over a decade of body forces
+            # (the method's default g times these factors), fitted seed by seed; N = 1024 has R/a = 1.6
+            "rheology_particles": 1024,
+            "rheology_concentrations": [0.0, 0.3, 0.4, 0.5],
+            "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
+            "rheology_seeds": 3,
+            "rheology_rtol": 0.08,
+            "rheology_carriers": carriers("quick"),
+        },
+        "full": {  # the paper's sizes, (30): N = 4e4, 5 seeds; figure 7 also at 8e4
+            "methods": [m for m, _ in parts("full")],
+            "particles": 40000,
+            "seeds": 5,
+            "concentrations": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
+            "rtol": 0.01,
+            "max_time": None,
+            "init": "poiseuille",           # the paper's start
+            "fig4_concentrations": [0.15, 0.3],
+            "fig5_concentrations": [0.0, 0.15, 0.3],
+            "fig7_particles": 80000,
+            "fig7_seeds": 1,
+            "snapshot_concentrations": [0.15, 0.3],
+            "snapshot_steps": {m: part.snapshot_steps for m, part in parts("full")},
+            "powerlaw_particles": 2500,
+            "powerlaw_indices": [0.5, 0.7, 1.0, 1.4],
+            "powerlaw_forces": 4,
+            "powerlaw_rtol": 0.01,
+            "rheology_particles": 2500,
+            "rheology_concentrations": [0.0, 0.3, 0.35, 0.4, 0.45, 0.5],
+            "rheology_force_factors": [0.316227766017, 1.0, 3.16227766017],
+            "rheology_seeds": 5,
+            "rheology_rtol": 0.03,
+            "rheology_carriers": carriers("full"),
+        },
+        "resolution": {  # figure 7 as a resolution study (issue 13): mu_rel(c) against R/a at R = w/20
+            "methods": [m for m, _ in parts("resolution")],
+            # R/a = R/w sqrt(N) (the paper's N = 4e4 is R/a = 10)
+            "resolution_particles": {m: list(part.resolution_particles) for m, part in parts("resolution")},
+            # points of their own concentrations and seeds, off the fit
+            "resolution_check": {m: dict(part.resolution_check) for m, part in parts("resolution")
+                                 if part.resolution_check is not None},
+            "seeds": 3,
+            "concentrations": [0.0, 0.15, 0.3],
+            "rtol": None,                   # the runs' default stopping rule (rtol 0.03)
+            "max_time": None,
+            "init": None,
+        },
+    }
+
+
+def presets() -> dict:
+    """:data:`PRESETS`: assembled from the installed plugins (:func:`assemble_presets`) when first read,
+    then kept, so that a change made to it in place (a test's, a notebook's) is what ``reproduce`` runs."""
+    if "PRESETS" not in globals():
+        globals()["PRESETS"] = assemble_presets(registry.presets())
+    return globals()["PRESETS"]
+
+
+def __getattr__(name):
+    """``PRESETS`` (PEP 562): :func:`presets`, so that importing this module loads no plugin."""
+    if name == "PRESETS":
+        return presets()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "snapshots", "powerlaw", "rheology")
 FIRST_SEED = 0  # the seed of single-run panels (figures 2-4): sweeps use seeds 0..K-1
 def _name(m):
@@ -500,40 +526,52 @@ def snapshots(p, out, **_):
             panels.append((f"{_name(m)}, c = {c:g}, after {steps} steps", x, kind, max(w, sim.box.lx)))
             rows += [(m, c, steps, xi, yi, int(ki)) for (xi, yi), ki in zip(x, kind)]
     if not panels:
-        raise SceneError("methods", p["methods"], "a particle method that builds particles (pd, sph)")
+        raise SceneError("methods", p["methods"], f"a particle method that builds particles "
+                         f"({', '.join(registry.particle_methods())})")
     plots.snapshots(panels, Path(out) / "snapshots.png",
                     f"Fluid and proppant particles (figures 2-3), N = {p['particles']}, seed {FIRST_SEED}")
     _write_csv(Path(out) / "snapshots.csv", ["method", "concentration", "steps", "x", "y", "kind"], rows)
     return rows
 
 
+def powerlaw_method() -> tuple:
+    """``(method, power_law)`` of the first installed method (by rank) that runs the power-law carrier
+    study (its :attr:`refsim.presets.MethodPresets.power_law`); SceneError when none does."""
+    for m, presets_of_m in registry.presets().items():
+        if presets_of_m.power_law is not None:
+            return m, presets_of_m.power_law
+    raise SceneError("figure", "powerlaw", "an installed method that runs the power-law carrier study "
+                     "(refsim.presets.MethodPresets.power_law)")
+
+
 def powerlaw(p, out, stream=None, **executor):
-    """Beyond the paper: SPH channel flow of a power-law carrier (8) at c = 0 for each behaviour index
-    of ``powerlaw_indices``, at ``powerlaw_forces`` body forces (v_av doubling from one to the next),
-    one sweep per n in ``DIR/powerlaw_n<n>``.  Draws the profiles with (9) and ln v_av against ln f_p
-    with the fit of (13), and prints n and M recovered against the prescribed ones."""
+    """Beyond the paper: channel flow of a power-law carrier (8) at c = 0 by :func:`powerlaw_method`
+    (the built-ins: SPH) for each behaviour index of ``powerlaw_indices``, at ``powerlaw_forces`` body
+    forces (v_av doubling from one to the next), one sweep per n in ``DIR/powerlaw_n<n>``.  Draws the
+    profiles with (9) and ln v_av against ln f_p with the fit of (13), and prints n and M recovered
+    against the prescribed ones."""
     from .analysis import fit_power_law
-    from .registry import get_method
     from .theory import poiseuille_profile, v_average, v_max
     stream = stream or sys.stdout
+    method, power_law = powerlaw_method()
     failures = executor.pop("failures", None)
     N = p["powerlaw_particles"]
     n_side = int(round(math.sqrt(N)))
     run = {"rtol": p["powerlaw_rtol"]}
     profiles, fluxes, table = [], [], []
-    print(f"power-law carrier (8), SPH, c = 0, N = {N}: n and M of (13) fitted to v_av at "
+    print(f"power-law carrier (8), {_name(method)}, c = 0, N = {N}: n and M of (13) fitted to v_av at "
           f"{p['powerlaw_forces']} body forces", file=stream)
     print(f"{'n':>6}{'n_fit':>9}{'+-':>7}{'M':>11}{'M_fit':>11}{'+-':>9}{'rms(9)/v_m':>12}{'v_av/(10)-1':>13}",
           file=stream)
     for n in p["powerlaw_indices"]:
-        base = api.make_scene(method="sph", n_particles=N, carrier="power-law", behavior_index=n)
-        par = get_method("sph").parameters(base)
-        M, g0 = float(f"{par.consistency:.12g}"), par.g0
+        base = api.make_scene(method=method, n_particles=N, carrier="power-law", behavior_index=n)
+        M, g0 = power_law(base)
+        M = float(f"{M:.12g}")
         forces = [float(f"{g0 * 2.0 ** (n * (k - (p['powerlaw_forces'] // 2))):.12g}")
                   for k in range(p["powerlaw_forces"])]
         folder = Path(out) / f"powerlaw_n{n:g}"
         try:
-            _sweep.sweep(["sph"], [0.0], 1, particles=[N], body_forces=forces, out=folder, carrier="power-law",
+            _sweep.sweep([method], [0.0], 1, particles=[N], body_forces=forces, out=folder, carrier="power-law",
                          behavior_index=n, consistency=M, n_layers=n_side, **executor, **run)
         except _sweep.SweepError as exc:
             if failures is None:
@@ -565,7 +603,7 @@ def powerlaw(p, out, stream=None, **executor):
         table += [("flux", n, M, f, "", vv, ee, "", "", "", "", "", "") for f, vv, ee in zip(f_p, v, exact)]
     if profiles:
         plots.power_law(profiles, fluxes, Path(out) / "powerlaw.png",
-                        f"Power-law carrier (8) in SPH, c = 0, N = {N}: profiles against (9) (lines) and v_av "
+                        f"Power-law carrier (8) in {_name(method)}, c = 0, N = {N}: profiles against (9) (lines) and v_av "
                         "against f_p with the fit of (13)" + (" - SOME RUNS FAILED" if failures else ""))
     _write_csv(Path(out) / "powerlaw.csv", ["kind", "behavior_index", "consistency", "f_p", "y_over_w", "v",
                                             "exact", "n_fit", "n_fit_err", "M_fit", "M_fit_err", "rms_profile",
@@ -687,9 +725,9 @@ def reproduce(figure, preset="quick", out=".", workers=None, scheduler=None, exi
     (:func:`refsim.summary.summary_rows`; by default they are left out and counted)."""
     if figure not in FIGURES + ("all",):
         raise SceneError("figure", figure, f"one of {', '.join(FIGURES)}, all")
-    if preset not in PRESETS:
-        raise SceneError("preset", preset, f"one of {', '.join(PRESETS)}")
-    p = dict(PRESETS[preset], include_unfinished=bool(include_unfinished))
+    if preset not in presets():
+        raise SceneError("preset", preset, f"one of {', '.join(presets())}")
+    p = dict(presets()[preset], include_unfinished=bool(include_unfinished))
     if "resolution_particles" in p and figure != "fig7":
         raise SceneError("figure", figure, "fig7 (the resolution preset is a study of figure 7)")
     if existing and "resolution_particles" not in p:

@@ -1,13 +1,22 @@
 """The :class:`Result` of a run, written as ``DIR/result.json`` plus ``DIR/arrays.npz``."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import hashlib
+import io
 import zipfile
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .storage import atomic_write_json, atomic_write_npz, read_json
+from .scene import SceneError
+from .storage import (
+    MAX_NPZ_BYTES,
+    atomic_write_json,
+    atomic_write_npz,
+    read_json,
+    read_regular,
+)
 
 #: the key of ``result.json`` holding the SHA-256 of the ``arrays.npz`` written with it
 ARRAYS_DIGEST = "arrays_sha256"
@@ -135,7 +144,6 @@ class Result:
         except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
             raise                                    # Python's own error, naming the file
         except (OSError, ValueError, TypeError, RecursionError, zipfile.BadZipFile, KeyError) as exc:
-            from .scene import SceneError
             if isinstance(exc, SceneError):
                 raise
             raise SceneError("result", str(path), f"a readable result.json and arrays.npz ({type(exc).__name__}: "
@@ -143,8 +151,6 @@ class Result:
 
     @classmethod
     def _load(cls, path) -> "Result":
-        import hashlib
-        import io
         path = Path(path)
         res = path / "result.json" if path.is_dir() else path
         d = read_json(res)
@@ -153,11 +159,9 @@ class Result:
         npz = res.parent / "arrays.npz"
         series = {}
         if npz.exists() or npz.is_symlink():
-            from .storage import MAX_NPZ_BYTES, read_regular
             data = read_regular(npz, MAX_NPZ_BYTES, "arrays.npz")   # no FIFO, device or unbounded read
             want = d.get(ARRAYS_DIGEST)
             if want is not None and hashlib.sha256(data).hexdigest() != want:
-                from .scene import SceneError
                 raise SceneError("result", str(res), f"a result.json beside the arrays.npz written with it ({npz} "
                                  "is another one: a run was stopped between writing the two; run it again)")
             with np.load(io.BytesIO(data), allow_pickle=False) as z:

@@ -35,6 +35,17 @@ KERNELS = ("numpy", "compiled", "auto")
 TRANSIENT_PER_RTOL = 0.25
 
 
+#: how a scene that names no method finds the default one: the registry (a layer above) installs
+#: :func:`refsim.registry.default_method` here when it loads (:func:`set_default_method`), so this
+#: module never imports it
+_DEFAULT_METHOD: list = [lambda: None]
+
+
+def set_default_method(provider) -> None:
+    """Install ``provider() -> str | None``, the name a :class:`Scene` without ``method`` takes."""
+    _DEFAULT_METHOD[0] = provider
+
+
 @dataclass(frozen=True)
 class Scene:
     """A square channel of side w: periodic in x, two rows of fixed particles as each wall in y.
@@ -42,7 +53,10 @@ class Scene:
     Attributes
     ----------
     method : str
-        Name of an installed method (``refsim methods``).
+        Name of an installed method (``refsim methods``).  Omitted (None): the default method, the one
+        whose plugin declares it so (:func:`refsim.registry.default_method`; the built-ins: PD),
+        resolved when the scene is made, so that a scene always names its method (``result.json``
+        and the checkpoint's scene hash see the name).
     concentration : float
         Proppant area fraction c of eq. (29), 0 <= c <= 0.5.
     n_particles : int
@@ -108,7 +122,7 @@ class Scene:
         compiled when numba imports.  ``result.json`` says which ran (``kernel``).
     """
 
-    method: str = "pd"
+    method: str | None = None
     concentration: float = 0.0
     n_particles: int = 2500
     seed: int = 0
@@ -134,6 +148,10 @@ class Scene:
     consistency: float | None = None
     transient: str = "assumed"
     kernel: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.method is None:                       # the default method: resolved now, never later
+            object.__setattr__(self, "method", _DEFAULT_METHOD[0]())
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -181,7 +199,8 @@ def validate(scene: Scene, methods=None) -> Scene:
     """
     s = scene
     if not isinstance(s.method, str) or not s.method:
-        raise SceneError("method", s.method, "a method name (see `refsim methods`)")
+        raise SceneError("method", s.method, "a method name (see `refsim methods`)" + (
+            "; no installed plugin declares a default method" if s.method is None else ""))
     if methods is not None and s.method not in methods:
         raise SceneError("method", s.method, f"one of {', '.join(sorted(methods))}")
     kw = dict(
@@ -223,11 +242,7 @@ def validate(scene: Scene, methods=None) -> Scene:
         raise SceneError("dt_factor", s.dt_factor, "give dt or dt_factor, not both")
     if s.transient not in TRANSIENTS:
         raise SceneError("transient", s.transient, f"one of {', '.join(TRANSIENTS)}")
-    if not isinstance(s.kernel, str) or s.kernel not in KERNELS:
-        raise SceneError("kernel", s.kernel, f"one of {', '.join(KERNELS)}")
-    if s.kernel == "compiled":
-        from .kernels import resolve
-        resolve(s.kernel)               # numba missing: a SceneError naming the fast extra, before any work
+    check_kernel(s.kernel)      # whether it can run here: refsim.kernels.resolve (refsim.make_scene calls it)
     if s.transient == "measured" and (s.steps is not None or s.time is not None):
         raise SceneError("transient", s.transient, "measured only for a run until steady (a run of fixed steps "
                          "or time averages its whole length: leave out steps and time, or the transient)")
@@ -240,6 +255,14 @@ def validate(scene: Scene, methods=None) -> Scene:
         prop = _proppant(prop, kw["radius_ratio"])
     kw["proppant"] = prop
     return replace(s, **kw)
+
+
+def check_kernel(kernel) -> str:
+    """``kernel`` if it is one of :data:`KERNELS`, else a :class:`SceneError`; whether the compiled twins
+    can run here is :func:`refsim.kernels.resolve`'s to say (which checks the name by this first)."""
+    if not isinstance(kernel, str) or kernel not in KERNELS:
+        raise SceneError("kernel", kernel, f"one of {', '.join(KERNELS)}")
+    return kernel
 
 
 def max_disks(radius_ratio: float) -> int:

@@ -1,4 +1,7 @@
-"""The run loop shared by every particle method: pairs -> forces -> integrate -> thermostat -> observe."""
+"""The run loop shared by every particle method: pairs -> forces -> integrate -> thermostat -> observe.
+
+Size: the step loop and its divergence watch, which must see every sub-step; together on purpose.
+"""
 from __future__ import annotations
 
 import math
@@ -141,9 +144,26 @@ class Simulation:
         self.stability_every = 0
         #: sub-steps of ``dt / substeps`` per step (observers and the clock see whole steps)
         self.substeps = 1
+        #: the divergence watch's speed limit (:attr:`refsim.interfaces.RunInfo.speed_limit`; a method
+        #: written before it was on RunInfo sets this attribute in ``build``)
         self.speed_limit = np.inf
+        if info is not None:
+            self.set_info(info)
         self._last_good = None
         self.refresh_masks()
+
+    def set_info(self, info) -> None:
+        """Take ``info`` (a :class:`refsim.interfaces.RunInfo`) as this simulation's: the band mobile
+        particles must stay in, the disk overlap, the speed limit and the stability interval the
+        divergence watch and :meth:`stability` read come from it (a method that builds the simulation
+        before it knows them, e.g. after an equilibration, calls this at the end of ``build``)."""
+        self.info = info
+        self.y_bounds = getattr(info, "y_bounds", None)
+        self.overlap_tolerance = getattr(info, "overlap_tolerance", None)
+        if getattr(info, "speed_limit", None) is not None:
+            self.speed_limit = float(info.speed_limit)
+        if getattr(info, "stability_every", 0):
+            self.stability_every = int(info.stability_every)
 
     # --- bookkeeping -------------------------------------------------------------
     def refresh_masks(self) -> None:

@@ -8,12 +8,15 @@ import io
 import json
 import os
 import re
+import shlex
 import stat
 import tempfile
 import threading
 from pathlib import Path
 
 import numpy as np
+
+from .scene import SceneError, saved_scene
 
 #: the checkpoint of a stopped run in its folder (data only, :mod:`refsim.checkpoint`)
 CHECKPOINT = "checkpoint.npz"
@@ -217,7 +220,6 @@ def as_path(value, field: str = "out") -> Path:
     """``value`` as a :class:`~pathlib.Path`; anything but a str or path-like (an integer would name a
     file descriptor) is a :class:`refsim.SceneError` naming ``field``."""
     if not isinstance(value, (str, os.PathLike)):
-        from .scene import SceneError
         raise SceneError(field, value, "a path (str or os.PathLike)")
     return Path(value)
 
@@ -227,7 +229,6 @@ def writable_folder(out, field: str = "out") -> Path:
     writing and removing a file), before any work; returns it as a Path.  Refused (a
     :class:`refsim.SceneError` naming ``field``, exit 2): not a path, a file or a dangling symbolic
     link of that name, a folder that cannot be created or written."""
-    from .scene import SceneError
     out = as_path(out, field)
     if out.is_symlink() and not out.exists():
         raise SceneError(field, str(out), "a folder (a dangling symbolic link of that name exists)")
@@ -252,7 +253,6 @@ def writable_folder(out, field: str = "out") -> Path:
 def writable_file(path, field: str) -> Path:
     """Check before any work that the file ``path`` can be written (atomically, by :func:`atomic_write`):
     it is no folder and its folder passes :func:`writable_folder` (created if missing)."""
-    from .scene import SceneError
     p = as_path(path, field)
     if p.is_dir():
         raise SceneError(field, str(path), "a file (a folder of that name exists)")
@@ -288,7 +288,6 @@ def folder_lock(out, what: str = "refsim run"):
     pid that holds it (exit 2).  The lock is an ``flock`` the OS drops when its process dies, even by
     ``kill -9``, so a lock file a dead process left behind is stale and taken over; where there is no
     ``flock`` (Windows) a lock file whose pid is not alive is.  The file is removed on release."""
-    from .scene import SceneError
     out = Path(out)
     path = out / LOCK
 
@@ -348,12 +347,10 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
     ``overwrite``, a non-empty folder that is no refsim run folder (unless ``overwrite``), and a folder
     that cannot be created or written (:func:`writable_folder`).  Temporaries a killed
     write left behind are removed."""
-    from .scene import SceneError
     out = writable_folder(out)
     for name in RUN_FILES:               # a folder where refsim writes a file: the run's end would fail
         p = out / name
         if p.is_dir() and not p.is_symlink():
-            import shlex
             raise SceneError("out", str(out), f"a run folder whose {name} is a file, not a folder: delete it "
                              f"(rm -r {shlex.quote(str(p))}) and run the same command again")
     if not overwrite:
@@ -369,7 +366,6 @@ def check_out_folder(out, scene, overwrite: bool = False) -> None:
                 old = read_json(res).get("scene", {})
             except (OSError, ValueError, AttributeError):
                 old = {}
-            from .scene import saved_scene
             if not isinstance(old, dict) or saved_scene(old) != saved_scene(scene.to_dict()):
                 raise SceneError("out", str(out), "a folder without another scene's result "
                                  "(use --overwrite to replace it, or choose another --out)")

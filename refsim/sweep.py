@@ -1,5 +1,8 @@
 """Sweeps over methods x concentrations x seeds x particle numbers x body forces (figures 6, 7).
 
+Size: one module on purpose. It is the sweep folder's one format: its spec, its locks, the runs' sub-
+folders, the workers that fill them and the reading back change together.
+
 A sweep is a *spec* (the lists above plus the run options shared by every run), a folder
 and an executor::
 
@@ -18,12 +21,14 @@ runs (the *run list*), guards the folder and executes.
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
 import os
 import shlex
 import shutil
+import signal
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -32,9 +37,21 @@ from pathlib import Path
 import numpy as np
 
 from . import api
+from .checkpoint import read as read_checkpoint
+from .result import Result
+from .runner import CHECKPOINT, Progress
 from .scene import SceneError, saved_scene
-from .storage import as_path, atomic_write_json, folder_lock, read_json, writable_folder
+from .storage import (
+    RUN_FILES,
+    as_path,
+    atomic_write_json,
+    folder_lock,
+    read_json,
+    remove_temp_files,
+    writable_folder,
+)
 from .summary import fits, summary_rows, write_csv
+from .version import __version__
 
 SWEEP_FILE, SUMMARY_FILE, RUNS_DIR = "sweep.json", "summary.csv", "runs"
 #: Scene fields a sweep passes through unchanged to every run.
@@ -223,7 +240,6 @@ def load_done(folder, scene: dict):
 def _load_done(folder, scene: dict):
     """``(Result or None, why)``: :func:`load_done` and, for a run folder holding a ``result.json``
     that is not used, why (None when there is simply no result yet)."""
-    from .result import Result
     folder = Path(folder)
     if folder.is_symlink():
         return None, "a symbolic link, not a run folder of the sweep"
@@ -310,16 +326,13 @@ def _run_progress(key, every):
 
 
 def _run_one(kw, folder, progress=None):
-    from .runner import CHECKPOINT
     ck = folder / CHECKPOINT
     if ck.exists():
         try:
-            from .checkpoint import read
-            same = json.loads(json.dumps(read(ck).scene.to_dict())) == _scene_dict(kw)
+            same = json.loads(json.dumps(read_checkpoint(ck).scene.to_dict())) == _scene_dict(kw)
         except Exception:  # unreadable checkpoint: start afresh
             same = False
         if same:
-            from .storage import RUN_FILES, remove_temp_files
             remove_temp_files(folder, RUN_FILES)  # left by a write that was killed
             return api.resume(folder, progress=progress)
     if folder.exists():
@@ -334,7 +347,6 @@ def _die_with_parent():
     sweep to wait on a broken pool.  The stop is the sweep's to coordinate (:meth:`_Executor.interrupt`):
     a running run's loop catches SIGINT itself (:class:`refsim.runner._Signals`) and checkpoints, and
     a worker that is not in one is killed after the grace period."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         import ctypes
@@ -373,7 +385,6 @@ class _Executor:
         writes a checkpoint after its current step, :class:`refsim.runner.RunInterrupted`), and
         wait for them; a Dask cluster's tasks are cancelled."""
         if self.own and self.client is None:
-            import signal
             procs = list(getattr(self.ex, "_processes", {}) .values())
             self.ex.shutdown(wait=False, cancel_futures=True)
             for p in procs:
@@ -461,15 +472,13 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     try:
         writable_folder(out)              # created and probed before any run starts
         with folder_lock(out, "sweep"):     # two sweeps never run in one folder at once
-            from .storage import remove_temp_files
             remove_temp_files(out, (SWEEP_FILE, SUMMARY_FILE))  # left by a sweep killed while writing
             if fresh:
                 shutil.rmtree(out / RUNS_DIR, ignore_errors=True)
                 (out / SUMMARY_FILE).unlink(missing_ok=True)
-            from .version import __version__
             atomic_write_json(out / SWEEP_FILE, {"plan": spec, "runs": len(tasks), "refsim_version": __version__})
             say(f"sweep {out}: {len(tasks)} runs, {len(tasks) - len(todo)} already done, {len(todo)} to run")
-            failed = _run_all(ex, todo, out, len(tasks), progress, say) if todo else []
+            failed = _run_all(ex, todo, out, len(tasks), progress) if todo else []
             rows = summarize(out, say)
     except KeyboardInterrupt:
         if ex is not None:
@@ -493,13 +502,14 @@ def sweep(methods, concentrations, seeds, *, out, particles=(2500,), body_forces
     return rows
 
 
-def _run_all(ex, todo, out, total, progress, say) -> list:
+def _run_all(ex, todo, out, total, progress) -> list:
     """Submit ``todo`` to the executor, save/report each run as it finishes; return the failures."""
     t0, done, failed = time.monotonic(), total - len(todo), []
     # longest first (largest N, runs with proppant before c = 0), so the workers finish together;
     # results are read back in spec order, so the order of submission changes no number
     todo = sorted(todo, key=lambda t: (-t[1]["n_particles"], t[1]["concentration"] <= 0))
     every = RUN_PROGRESS_EVERY if progress is True else None
+    printer = Progress("sweep", total, quiet=progress is not True, unit="runs", start=done)
     futures = {ex.ex.submit(run_one, kw, str(out / RUNS_DIR / k), every): (k, kw) for k, kw in todo}
     pending = set(futures)
     while pending:
@@ -517,10 +527,10 @@ def _run_all(ex, todo, out, total, progress, say) -> list:
             if callable(progress):
                 progress(done, total, key, res)
             elif isinstance(res, Exception):
-                say(f"[{done}/{total}] {key}: FAILED {failed[-1][1]}")
+                printer.event(done, f"{key}: FAILED {failed[-1][1]}")
             else:
-                say(f"[{done}/{total}] {key}: mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}, "
-                    f"v_av = {res.v_av:.5g}, {res.wall_seconds:.1f} s (sweep {time.monotonic() - t0:.0f} s)")
+                printer.event(done, f"{key}: mu_eff = {res.mu_eff:.6g} +- {res.mu_eff_stderr:.2g}, "
+                              f"v_av = {res.v_av:.5g}, {res.wall_seconds:.1f} s (sweep {time.monotonic() - t0:.0f} s)")
     return failed
 
 
@@ -564,7 +574,6 @@ MAX_MU_EFF = 1e6
 def kind_problem(res):
     """Why a field of the result ``res`` is of the wrong kind (a text), or None: every number a number or
     null, every table (``parameters``, ``profile``, ...) a table."""
-    import dataclasses
     for f in dataclasses.fields(res):
         v = getattr(res, f.name, None)
         if f.type in ("float", "int") and not (v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))):

@@ -1,5 +1,8 @@
 """The verification kit: Hypothesis strategies and physics checks for any method's pieces.
 
+Size: the verification kit, one short check per rule of :mod:`refsim.interfaces` and the Hypothesis
+strategies they draw from; a plugin author reads it as one list.
+
 A plugin author runs these against their own force model, integrator or thermostat::
 
     from refsim.testing import check_force_model
@@ -442,8 +445,8 @@ def configurations(draw, model=None, n_side=st.integers(6, 12)):
 
 
 @st.composite
-def scenes(draw, method="analytic", max_particles=2500):
-    """Valid :class:`refsim.Scene` objects for ``method``."""
+def scenes(draw, method=None, max_particles=2500):
+    """Valid :class:`refsim.Scene` objects for ``method`` (None: the default method, :attr:`refsim.Scene.method`)."""
     from .scene import Scene
     return Scene(method=method, concentration=draw(st.floats(0.0, 0.3)),
                  n_particles=draw(st.integers(400, max_particles)), seed=draw(st.integers(0, 1000)))

@@ -326,24 +326,3 @@ def t_star_at(n_particles: int) -> float:
     p = scale_pd(0.3, 0.09, 0.3, 1.0, 40_000, n_particles)
     return float(t_star(p["m"], p["a"], p["f"]))
 
-
-# --------------------------------------------------------------------------- exported correlations
-def load_correlation(path, **select):
-    """Load a viscosity correlation written by ``refsim fit SWEEP --export FILE.json``.
-
-    Returns a :class:`refsim.correlation.Correlation` ``corr``: ``corr(c)`` is mu_s(c)/mu_f by the
-    fitted 1 + 2c + k c^3 (the form of (34)), ``corr.stderr(c)`` its standard error; where the file
-    holds a power-law table of (13) for the same method and N, ``corr.n(c)``, ``corr.M(c)`` (and
-    ``n_stderr``, ``M_stderr``) interpolate it (n and ln M piecewise linear in c).  A concentration
-    outside the fitted range raises :class:`refsim.correlation.OutOfRangeError` (no extrapolation).
-
-    ``select``: ``method=``, ``n_particles=``, ``body_force=`` (None: the method's default), needed
-    when the file holds several fits.  An unreadable file, another schema, an unknown schema version
-    or a selection matching none or several fits raises :class:`refsim.correlation.CorrelationError`
-    (a ValueError).  The file is parsed as JSON only, never evaluated.
-    """
-    from .correlation import load
-    return load(path, **select)
-
-
-__all__ += ["load_correlation"]

@@ -697,3 +697,24 @@ def test_sigkill_of_sph_with_proppant_then_resume_is_bit_identical(tmp_path):
         assert not (out / runner.CHECKPOINT).exists()
         assert not [f for f in os.listdir(out) if f.endswith(".tmp")]
     assert resumed >= 1                      # at least one kill landed before the result
+
+
+# ------------------------------------------------------------------ checkpoints of an older refsim
+#: mu_eff and v_av of the uninterrupted runs, by refsim 0.1 (commit 3886b2d, before the runner became
+#: a package and the stripe thermostat moved to the core), tests/data/checkpoints_0.1/make.py
+OLD_RUNS = {"pd": (2.0195684835072356, 0.20440010000706724), "sph": (0.428518567708928, 0.14001727001186823)}
+
+
+@pytest.mark.parametrize("method", sorted(OLD_RUNS))
+def test_a_checkpoint_written_before_the_house_moved_resumes_to_the_same_numbers(method, tmp_path):
+    """A checkpoint written by refsim 0.1 halfway through a 300-step run (N = 1024, c = 0.15, seed 3)
+    records its objects by their names then (``refsim.runner.Run``, ``refsim_pd.thermostat.
+    StripeBerendsen``): it still resumes, and to the numbers the uninterrupted 0.1 run gave (1e-12:
+    the refactoring moved code, not physics; reordered sums only)."""
+    import shutil
+    src = Path(__file__).parent / "data" / "checkpoints_0.1" / method
+    shutil.copytree(src, tmp_path / method)
+    res = runner.resume(tmp_path / method)
+    mu, v = OLD_RUNS[method]
+    assert res.steps == 300
+    assert res.mu_eff == pytest.approx(mu, rel=1e-12) and res.v_av == pytest.approx(v, rel=1e-12)

@@ -175,7 +175,7 @@ def test_kit_message_names_check_quantity_tolerance_and_fix():
 
 
 def test_thermostat_check_message_and_sim_factory():
-    from refsim_pd.thermostat import StripeBerendsen
+    from refsim.thermostat import StripeBerendsen
 
     class Lukewarm(StripeBerendsen):
         name = "lukewarm"

@@ -142,3 +142,22 @@ def test_dense_placement_reaches_c_05_without_overlap(n_side):
 def test_more_disks_than_a_hexagonal_packing_holds_is_refused_at_once():
     with pytest.raises(SceneError, match="hexagonal"):
         place_disks(120, 3.0, 60.0, 0.3, 0.3, np.random.default_rng(0))
+
+
+def test_the_kernel_field_is_checked_here_and_its_availability_in_kernels():
+    """scene.py names the kernels (KERNELS, check_kernel) and imports no refsim.kernels: the import runs
+    one way, kernels -> scene (whether numba runs here is refsim.kernels.resolve's, which refsim.make_scene
+    calls)."""
+    import ast
+    from pathlib import Path
+
+    import refsim.scene as S
+    from refsim import kernels
+    with pytest.raises(SceneError, match="kernel"):
+        validate(Scene(kernel="fast"))
+    with pytest.raises(SceneError, match="kernel"):
+        kernels.resolve("fast")
+    assert S.check_kernel("auto") == "auto" and kernels.resolve("numpy") == "numpy"
+    tree = ast.parse(Path(S.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert "kernels" not in imported and "refsim.kernels" not in imported

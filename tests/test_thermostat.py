@@ -1,4 +1,4 @@
-"""The stripe Berendsen thermostat (refsim_pd.thermostat, section 3.1, eq. 16): the readable loop
+"""The stripe Berendsen thermostat (refsim.thermostat, section 3.1, eq. 16): the readable loop
 ``stripe_berendsen_plain`` against the vectorised ``StripeBerendsen.apply``.
 
 Contracts: the two give the same velocities to 1e-12 on random stripes (kinds, masses, layers,
@@ -15,7 +15,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from refsim.state import FLUID, PROPPANT, WALL, ParticleState
-from refsim_pd.thermostat import StripeBerendsen, stripe_berendsen_plain
+from refsim.thermostat import StripeBerendsen, stripe_berendsen_plain
 
 
 def random_stripe(seed, n, tau_steps):

@@ -3,9 +3,10 @@ viscosity follows Einstein's law (1) (2D, beta = 2) or the paper's fit (34).
 
 It answers a channel scene through the same :class:`refsim.Result` as the particle methods,
 in milliseconds: the profile is (9) with n = 1, ``v_av`` is (10), ``mu_eff`` is (12) and
-equals ``mu_s(c)`` exactly.  The fluid is the SPH fluid of (30), (32) (rho_f = 1, nu = 0.4225,
-g = 2e-4, w = sqrt(N) a0 with a0 scaled to N by (21)), so its numbers are directly comparable
-with ``sph`` runs.
+equals ``mu_s(c)`` exactly.  The fluid is that of the installed method named by
+:attr:`AnalyticMethod.fluid_of` (default :data:`FLUID_OF`, the SPH fluid of (30), (32): rho_f = 1,
+nu = 0.4225, g = 2e-4, w = sqrt(N) a0 with a0 scaled to N by (21)), asked for through the registry,
+so its numbers are directly comparable with that method's runs.
 """
 from __future__ import annotations
 
@@ -15,10 +16,14 @@ import numpy as np
 
 import refsim.theory as theory
 from refsim.interfaces import Method
+from refsim.registry import get_method
 from refsim.result import Result
 from refsim.scene import SceneError
-from refsim_sph.params import sph_parameters   # the fluid of the analytic method is the SPH fluid
+from refsim.version import __version__
 
+#: the method whose fluid the closed form describes (its ``parameters(scene)``: a0 ``a``, body force
+#: ``g0``, density ``rho_nominal``, viscosity ``mu0`` and ``nu``): the SPH fluid of (30), (32)
+FLUID_OF = "sph"
 
 
 def relative_viscosity(c, model: str = "fit34"):
@@ -36,6 +41,22 @@ class AnalyticMethod(Method):
     description = "closed-form Poiseuille flow (9)-(12), viscosity by Einstein (1) or fit (34)"
     carriers = ("newtonian", "power-law")
     label, color = "analytic", "tab:green"
+    #: name of the installed method whose fluid this closed form is (:data:`FLUID_OF` by default)
+    fluid_of: str = FLUID_OF
+
+    def __init__(self, fluid_of: str | None = None):
+        if fluid_of is not None:
+            self.fluid_of = fluid_of
+
+    def fluid_parameters(self, scene):
+        """The parameters of the fluid for ``scene``: those of method :attr:`fluid_of`
+        (``get_method(fluid_of).parameters(scene)``, scaled to N by (21)-(22))."""
+        try:
+            parameters = get_method(self.fluid_of).parameters
+        except (SceneError, AttributeError):
+            raise SceneError("method", self.name, f"an installed method {self.fluid_of!r} with parameters(scene) "
+                             f"(the analytic method's fluid is that method's fluid)") from None
+        return parameters(scene)
 
     def validate(self, scene) -> None:
         if scene.proppant is not None:   # the closed form knows c, not where disks are: never ignore them
@@ -51,7 +72,7 @@ class AnalyticMethod(Method):
     def run(self, scene, *, progress=None, out=None, checkpoint_every=None):
         t0 = time.perf_counter()
         n_side = int(round(np.sqrt(scene.n_particles)))
-        par = sph_parameters(scene.n_particles, scene.body_force)      # (30), (32) scaled by (21)-(22)
+        par = self.fluid_parameters(scene)                               # (30), (32) scaled by (21)-(22)
         a0, g0, rho_f = par.a, par.g0, par.rho_nominal
         w = n_side * a0
         f_p = rho_f * g0                      # rho_s g is held fixed at every c (section 4)
@@ -82,7 +103,7 @@ class AnalyticMethod(Method):
             mu_eff=float(theory.effective_viscosity(f_p, w, v_av)), mu_eff_stderr=0.0,
             parabola_deviation=0.0, profile={"y": y.tolist(), "v": v.tolist(), "v_stderr": [0.0] * len(y)},
             wall_seconds=time.perf_counter() - t0, particle_steps_per_second=0.0,
-            refsim_version=_version(), hydrodynamic_width=float(w), v_max=vm,
+            refsim_version=__version__, hydrodynamic_width=float(w), v_max=vm,
             concentration_requested=float(scene.concentration), stopped_because="closed form",
             scene=scene.to_dict(),
             parameters={"nu": par.nu, "rho_f": rho_f, "mu0": mu0, "mu_s": mu, "g0": g0, "a0": a0,
@@ -92,8 +113,3 @@ class AnalyticMethod(Method):
         if out is not None:
             res.save(out)
         return res
-
-
-def _version():
-    from refsim.version import __version__
-    return __version__

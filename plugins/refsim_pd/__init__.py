@@ -8,9 +8,8 @@ the number of particles by (21)-(28) (:mod:`refsim_pd.params`).
 from refsim.hookspecs import hookimpl
 
 from .method import PDMethod
-from .thermostat import StripeBerendsen
 
-__all__ = ["PDMethod", "StripeBerendsen"]
+__all__ = ["PDMethod"]
 
 
 @hookimpl
@@ -19,5 +18,6 @@ def refsim_register_methods():
 
 
 @hookimpl
-def refsim_register_thermostats():
-    return [StripeBerendsen]
+def refsim_register_presets():
+    from .presets import PRESETS
+    return [PRESETS]

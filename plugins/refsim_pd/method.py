@@ -20,10 +20,10 @@ from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, WALL
 from refsim.theory import start_relative_viscosity
+from refsim.thermostat import StripeBerendsen
 
 from . import params as P
 from .cost import COST_MODEL
-from .thermostat import StripeBerendsen
 
 #: Allowed centre-gap overlap of two disks (2R - distance), in units of a, before the divergence
 #: watch stops a run.  The outer rings are chains of members about a apart, so two disks interlock
@@ -167,6 +167,7 @@ class PDMethod(Method):
             f_p=f_p, density=ch.rho_s, concentration=ch.concentration, n_proppant=ch.n_proppant,
             default_max_time=8.0 * tau, min_time=min_time, sample_every=4, profile_every=5,
             y_bounds=ch.y_bounds, overlap_tolerance=OVERLAP_TOLERANCE * p.a, relaxation_time=tau,
+            speed_limit=5.0 * p.v_s,
             parameters=dict(p.as_dict(), g=g, rho_f=ch.rho_f, rho_s=ch.rho_s, R=ch.radius, m_p=ch.m_p,
                             R_over_a=ch.radius / p.a, n_fluid=ch.n_fluid, v_max_init=v_max,
                             mu_ref=P.MU_REF, mu_ref_err=P.MU_REF_ERR, N0=P.N0, thermostat=thermo.name,
@@ -174,7 +175,6 @@ class PDMethod(Method):
         )
         sim = Simulation(st, ch.box, pd_forces(p, has_bodies), LeapFrog(p.dt), thermostat=thermo,
                          bodies=ch.bodies, body_force=g, skin=p.skin, rng=rng, info=info)
-        sim.speed_limit = 5.0 * p.v_s
         if has_bodies:
             sim.info.parameters["relax_iterations"] = relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
         return sim
@@ -200,8 +200,7 @@ def build_periodic(n_particles: int, rng: np.random.Generator, *, proppant=None,
                      info=RunInfo(channel_width=ch.w, f_p=0.0, density=ch.rho_s, concentration=ch.concentration,
                                   n_proppant=ch.n_proppant, default_max_time=1.0, min_time=0.0,
                                   y_bounds=(ch.box.y_lo, ch.box.y_hi), relaxation_time=None,
-                                  parameters=p.as_dict()))
-    sim.speed_limit = 5.0 * p.v_s
+                                  speed_limit=5.0 * p.v_s, parameters=p.as_dict()))
     if ch.bodies is not None:
         relax_overlaps(sim, fmax=RELAX_FMAX * p.f, step=RELAX_STEP * p.a)
     return sim

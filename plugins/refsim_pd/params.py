@@ -40,7 +40,7 @@ SKIN_OVER_A = 0.5                           # Verlet skin (speed only): 0.3-0.6 
 #: 3-5 seeds, 1200-1500 time units): with the (28) force 2.15e-3, mu0 = 1.525 +- 0.019 and
 #: mu_rel(0.15) = 1.16 +- 0.04, mu_rel(0.3) = 1.73 +- 0.13; with half of it, mu0 = 1.70 +- 0.06,
 #: mu_rel(0.15) = 1.33 +- 0.11, mu_rel(0.3) = 2.12 +- 0.13 (power-law index (13) of the c = 0.3
-#: suspension n ~ 0.66 at the (28) force).  At equal body force (25) holds (tests/test_pd.py), so
+#: suspension n ~ 0.66 at the (28) force).  At equal body force (25) holds (plugins/refsim_pd/tests/test_pd.py), so
 #: the viscosity estimate mu_pd(N) of (25) is right at the capped force too.
 N_NEWTONIAN = 2500
 
@@ -70,7 +70,7 @@ MU_REF_MEASURED_AT = 2500
 #: It is not constant at the paper's body force (28): the dimensionless shear rate (wall rate
 #: times t*) grows as N0/N (0.34 at N = 900, 0.1 at 2500, 0.025 at 10000) and the fluid shear-thins
 #: and heats.  At equal body force (equal shear rate) N = 900 and 1600 follow (25) within the
-#: seed scatter (tests/test_pd.py).
+#: seed scatter (plugins/refsim_pd/tests/test_pd.py).
 MU_MEASURED = {  # N: ((body force, mu sqrt(N/N0), error), ...)
     900: ((3.822e-3, 0.2496, 0.0013), (1.376e-3, 0.350, 0.003), (0.956e-3, 0.360, 0.006)),
     1600: ((2.150e-3, 0.2960, 0.0025), (1.376e-3, 0.330, 0.012), (1.344e-3, 0.3275, 0.0018)),

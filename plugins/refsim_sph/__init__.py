@@ -20,3 +20,9 @@ def refsim_register_methods():
 @hookimpl
 def refsim_register_force_models():
     return [SPHForce]
+
+
+@hookimpl
+def refsim_register_presets():
+    from .presets import PRESETS
+    return [PRESETS]

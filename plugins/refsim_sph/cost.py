@@ -6,9 +6,16 @@ at c = 0 the run to steady state of the accuracy study (the laminar SPH fluid ha
 of: its run stops at the first check after min_time, and the error is the bias).  Beyond the
 measured N: the viscosity is a parameter, so tau is fixed; with disks the noise is their arrangement
 (the same number at every N), A fixed; the step goes as t* (26) (the sound limit binds up to N ~ 2.2e4).
+
+The step and the wait are the method's own (``SPHMethod.time_step``, ``SPHMethod.run_times``): they
+are asked of the registered method :data:`METHOD`, so this module, which the method imports for its
+``cost_model``, does not import the method.
 """
 from refsim.plan import MEASURED_FROM, CostModel
+from refsim.registry import get_method, make_scene
 
+#: the method this is the cost model of (``SPHMethod.name``)
+METHOD = "sph"
 #: the start's local step limit over the viscous one with disks (method.LOCAL_TARGET), measured at
 #: N = 4e4, c = 0.3: 0.0307 against 0.0333
 LOCAL_OVER_VISCOUS = 0.92
@@ -17,12 +24,9 @@ LOCAL_OVER_VISCOUS = 0.92
 def time_step(n_particles: int, concentration: float) -> float:
     """The default step at N: the smallest of the stability limits (params.dt_limits); with disks,
     where the viscous limit binds, the start's local limit below it (LOCAL_OVER_VISCOUS)."""
-    from refsim.registry import make_scene
-
-    from .method import SPHMethod
-    scene = make_scene(method="sph", n_particles=int(n_particles), concentration=float(concentration),
+    scene = make_scene(method=METHOD, n_particles=int(n_particles), concentration=float(concentration),
                        until_steady=True)
-    dt, lim = SPHMethod().time_step(scene)
+    dt, lim = get_method(METHOD).time_step(scene)
     if concentration > 0 and min(lim, key=lim.get) == "viscous":
         dt *= LOCAL_OVER_VISCOUS
     return dt
@@ -33,11 +37,11 @@ def start_scale(scene) -> float:
     start over the wait from the paper's start (the measured runs'): 0.58 from a measured
     ``start_mu_rel`` at c = 0.3 (A0 = 0.15 instead of (34) - 1 = 1.37), 0.94 from rest (A0 = 1);
     1 at c = 0."""
-    from .method import SPHMethod
     if not (scene.concentration > 0 or scene.proppant):
         return 1.0
+    method = get_method(METHOD)
     paper = scene.replace(init="poiseuille", start_mu_rel=None)
-    return SPHMethod.run_times(scene, 1.0, True)[0] / SPHMethod.run_times(paper, 1.0, True)[0]
+    return method.run_times(scene, 1.0, True)[0] / method.run_times(paper, 1.0, True)[0]
 
 
 COST_MODEL = CostModel(

@@ -50,6 +50,7 @@ import numpy as np
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID
 from refsim.storage import atomic_write_npz
+from refsim.version import __version__
 
 from .params import SKIN, rho0_for_pressure
 
@@ -86,7 +87,6 @@ def cache_dir() -> Path | None:
 
 def cache_key(scene, par, sph_options: dict, dt: float | None = None) -> str:
     """Hash of everything that determines the equilibrated configuration (``dt``: its step)."""
-    from refsim.version import __version__
     keep = ("a", "m", "f", "a_cut", "B", "gamma", "eps_a2", "nu", "a_core", "f_core", "spline_cutoff",
             "p_target", "rho_nominal")
     d = dict(n=scene.n_particles, c=scene.concentration, seed=scene.seed, R=scene.radius_ratio,

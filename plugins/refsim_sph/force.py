@@ -1,5 +1,8 @@
 """The SPH force model of section 3.2: density (17), pressure and viscous term (19), core (20).
 
+Size: one module on purpose. Density (17), pressure and viscous terms (19) and the core (20) share one
+pass over the same pair arrays and the same kernel values; split, each would recompute or pass them.
+
 One :class:`SPHForce` evaluates, on one set of pair arrays per step,
 
 1. the density by summation (17), ``rho_i = sum_j m psi(r_ij)`` (self term included),
@@ -81,7 +84,7 @@ import numpy as np
 from refsim import forces as _forces
 from refsim.forces import PairSums, chunks, pair_sums
 from refsim.interfaces import ForceModel
-from refsim.pairs import as_slice
+from refsim.pairs import as_slice, pairs_kdtree
 from refsim.state import FLUID, PROPPANT, WALL
 
 from .kernel import lucy, lucy_norm, lucy_with_gradient
@@ -196,7 +199,6 @@ class SPHForce(ForceModel):
         """Precompute the fixed wall-wall density sum (needed only for ``wall_pressure="summed"``)."""
         if self.wall_pressure != "summed":
             return
-        from refsim.pairs import pairs_kdtree
         wall = np.nonzero(state.kind == WALL)[0]
         rho = np.zeros(state.n)
         if len(wall):

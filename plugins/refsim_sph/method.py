@@ -41,6 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 
+import refsim.theory as theory
 from refsim.channel import build_channel, check_disk_radius, set_flow_profile
 from refsim.forces import SplineForce
 from refsim.interfaces import Method, RunInfo
@@ -148,13 +149,11 @@ class SPHMethod(Method):
         if scene.init == "rest":
             return 0.0
         if par.power_law:                   # power-law carrier: (9) with its n and M
-            from refsim import theory
             vm = float(theory.v_max(par.rho_nominal * par.g0, w, par.consistency, par.behavior_index)) \
                 if par.g0 > 0 else 0.0
         else:
             vm = par.g0 * w * w / (8.0 * par.nu)
         if scene.init == "suspension" and scene.concentration > 0:
-            from refsim import theory
             vm /= theory.start_relative_viscosity(scene, scene.concentration)
         return vm
 
@@ -189,7 +188,6 @@ class SPHMethod(Method):
         leaves three viscous times to average over.
         """
         c = scene.concentration if proppant else 0.0
-        from refsim import theory
         if scene.init == "rest":
             a0 = 1.0
         elif scene.init == "suspension":
@@ -289,7 +287,7 @@ class SPHMethod(Method):
                        members=sph.members, shear_correction=sph.shear_correction, skin=SKIN * par.a,
                        reynolds=ch.rho_f ** 2 * par.g0 * w ** 3 / (8 * par.mu0 ** 2),
                        mach=self.v_max(scene.replace(init="poiseuille"), par, w) / par.v_s)
-        sim.info = RunInfo(
+        sim.set_info(RunInfo(
             channel_width=w,
             channel_width_definition=("w = n a0, the planes half a spacing outside the outer fluid rows "
                                       "(midway between the last fluid row and the first wall row); the "
@@ -299,16 +297,14 @@ class SPHMethod(Method):
             # the fluid alone is deterministic and laminar: no fluctuating slow mode to sample
             relaxation_time=_decay_time(tau, ch.concentration) if ch.bodies is not None else None,
             y_bounds=ch.y_bounds, overlap_tolerance=0.5 * par.a, parameters=par_out,
-        )
-        sim.y_bounds, sim.overlap_tolerance = sim.info.y_bounds, sim.info.overlap_tolerance
-        sim.speed_limit = 5.0 * par.v_s
-        if local_bound:             # checked every few steps, sub-stepping where it is crossed
-            sim.stability_every = STABILITY_EVERY
+            speed_limit=5.0 * par.v_s,
+            # the local stability bound: checked every few steps, sub-stepping where it is crossed
+            stability_every=STABILITY_EVERY if local_bound else 0,
+        ))
         return sim
 
 
 def _decay_time(tau, c):
     """Decay time of the suspension's slowest mode, bounded from above: ``tau / (1 + 2c)``."""
-    import refsim.theory as theory
     return tau / float(theory.einstein(c))
 

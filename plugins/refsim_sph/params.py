@@ -67,13 +67,8 @@ CONTACT = 0.1             # dt <= 0.1 t*: the spline contacts (14) of proppant (
 
 
 def _scale(n_particles):
-    try:
-        from refsim.theory import scale_sph
-        s = scale_sph(A0, M0, N0, n_particles)
-        return float(s["a"]), float(s["m"])
-    except ImportError:  # pragma: no cover - theory module not present
-        r = N0 / n_particles
-        return A0 * math.sqrt(r), M0 * r
+    s = theory.scale_sph(A0, M0, N0, n_particles)
+    return float(s["a"]), float(s["m"])
 
 
 @dataclass(frozen=True)
@@ -174,11 +169,10 @@ def power_law_parameters(par: SPHParameters, w: float, n: float, M: float | None
     ``mu_max`` (the largest local viscosity, which sets the viscous time-step limit) is
     ``M gamma_0^(n-1)`` for n < 1 and ``M (SHEAR_CAP gamma_w)^(n-1)`` for n > 1.
     """
-    from refsim.theory import wall_matched_consistency
     f_p = par.rho_nominal * par.g0
     tau_w = 0.5 * f_p * w
     if M is None:
-        M = float(wall_matched_consistency(par.mu0, f_p, w, n)) if f_p > 0 else par.mu0
+        M = float(theory.wall_matched_consistency(par.mu0, f_p, w, n)) if f_p > 0 else par.mu0
     gamma_w = (tau_w / M) ** (1.0 / n) if tau_w > 0 else 0.0
     gamma_0 = SHEAR_FLOOR * gamma_w if gamma_w > 0 else 1e-12
     mu_max = M * (gamma_0 ** (n - 1.0) if n < 1 else (SHEAR_CAP * gamma_w) ** (n - 1.0) if n > 1 else 1.0)

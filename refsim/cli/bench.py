@@ -17,7 +17,7 @@ def add_parser(sub):
                                    "rebuild and peak memory per method and N; optionally speed against error.")
     p.add_argument("--quick", action="store_true", help="small sizes, short timing (under a minute)")
     p.add_argument("--large", action="store_true", help="also N = 1.6e5")
-    p.add_argument("--methods", default="pd,sph", help="comma-separated methods (default pd,sph)")
+    p.add_argument("--methods", help="comma-separated methods (default: every installed particle method)")
     p.add_argument("--work-precision", action="store_true", dest="work_precision",
                    help="also run the work-precision study (writes PNG and CSV to --out)")
     p.add_argument("--out", default=None, help="folder for work_precision.png/csv")
@@ -34,7 +34,7 @@ def add_parser(sub):
 
 
 def cmd_bench(a) -> int:
-    ms = [m for m in a.methods.split(",") if m]
+    ms = registry.particle_methods() if a.methods is None else [m for m in a.methods.split(",") if m]
     for m in ms:
         if m not in registry.particle_methods():
             raise SceneError("methods", m, "particle methods among " + ", ".join(registry.particle_methods()))

@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 
+from ..runner import Progress
 from ..scene import SceneError
 
 
@@ -22,48 +23,25 @@ class _Parser(argparse.ArgumentParser):
 
 def _progress_printer(stream=None, every: float = 10.0, tty=None):
     """Progress of a run (:meth:`refsim.runner.Run.progress_text`: what the stopping rule waits for and
-    an ETA): one updating line on a terminal, a line every ``every`` s otherwise, and the last line
-    when the run ends.  A stream that breaks (``2>&1 | head``) silences it; the run goes on."""
-    import shutil
-    import time
-    stream = sys.stderr if stream is None else stream
-    tty = (hasattr(stream, "isatty") and stream.isatty()) if tty is None else tty
-    last = [-1e9]
-    broken = [False]
+    an ETA) through :class:`refsim.runner.Progress`: one updating line on a terminal, a line every
+    ``every`` s otherwise, and the last line when the run ends; the run's notes once, at its start."""
+    out = Progress("run", stream=stream, every=every, tty=tty)
     noted = [False]
 
     def show(run):
-        if not noted[0] and not broken[0]:
+        if not noted[0]:
             noted[0] = True
-            try:
-                for line in getattr(run, "notes", ()):
-                    print(line, file=stream, flush=True)
-            except (BrokenPipeError, ValueError):
-                broken[0] = True
-        now = time.monotonic()
-        if broken[0] or not (tty or run.done or now - last[0] >= every):
-            return
-        last[0] = now
-        msg = run.progress_text()
-        try:
-            if tty and not run.done:
-                cols = max(shutil.get_terminal_size((120, 24)).columns - 1, 40)
-                print("\r" + msg[:cols].ljust(cols), end="", file=stream, flush=True)
-            else:
-                print(("\r" if tty else "") + msg, file=stream, flush=True)
-        except (BrokenPipeError, ValueError):  # a closed pipe or stream: stop reporting, keep running
-            broken[0] = True
+            for line in getattr(run, "notes", ()):
+                out.note(line)
+        out.line(run.progress_text(), final=run.done)
 
     def building(scene):
         """Called by the runner once the scene is validated, before the build (the set-up and any
         equilibration print nothing themselves and take minutes at large N)."""
-        try:
-            print(f"building the scene ({scene.method}, N = {scene.n_particles}, c = {scene.concentration:g}, "
-                  f"seed {scene.seed}): set-up and equilibration, minutes at large N; progress lines follow",
-                  file=stream, flush=True)
-        except (BrokenPipeError, ValueError):
-            broken[0] = True
+        out.note(f"building the scene ({scene.method}, N = {scene.n_particles}, c = {scene.concentration:g}, "
+                 f"seed {scene.seed}): set-up and equilibration, minutes at large N; progress lines follow")
     show.building = building
+    show.printer = out
     return show
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 
+from ..runner import Progress
 from ..scene import SceneError
 
 
@@ -93,9 +94,10 @@ def cmd_oracle(a) -> int:
           f"in {lay.length:.6g} x {lay.width:.6g} (c = {lay.concentration:.4f}), {mode}; "
           f"levels R/h = {', '.join(f'{k:g}' for k in levels)}", file=sys.stderr if a.quiet else sys.stdout)
 
+    printer = Progress("solve", len(levels) + bool(a.bracket and not a.fixed), quiet=a.quiet, unit="solves")
+
     def progress(k, n, text):
-        if not a.quiet:
-            print(f"  solve {k}/{n}: {text}", file=sys.stderr, flush=True)
+        printer.event(k, text)
 
     oracle.clusters(lay, a.bond_gap, a.radius_offset)       # bad experiment options: refused before any solve
     res = oracle.mu_rel(lay, levels=levels, fixed=a.fixed, bracket=a.bracket, progress=progress,

@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
         "laws (21)-(28) so that mu_eff reaches relative standard error R at the least cost, and the plan "
         "is printed; an R out of reach is refused before any work."))
     p.add_argument("scene", nargs="?", help="scene TOML file (fields as in refsim.Scene); flags override it")
-    p.add_argument("--method", help="method name (see `refsim methods`); default pd")
+    p.add_argument("--method", help="method name (see `refsim methods`); default: the one its plugin declares "
+                   "the default (the built-ins: pd)")
     p.add_argument("--concentration", type=float, help="proppant area fraction c of eq. (29), 0..0.5")
     p.add_argument("--particles", type=int, dest="n_particles", help="number of lattice sites N")
     p.add_argument("--seed", type=int, help="random seed (proppant placement, thermal velocities)")

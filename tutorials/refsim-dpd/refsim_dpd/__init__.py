@@ -6,6 +6,7 @@ installed copy is found by ``refsim methods``; in a notebook, ``refsim.registry.
 does the same for the running session.
 """
 from refsim.hookspecs import hookimpl
+from refsim.interfaces import ForceModel, Method
 
 from .force import DPDForce, StepClock, dpd_forces_plain, pair_noise, splitmix64
 from .method import DPDMethod
@@ -14,12 +15,12 @@ __all__ = ["DPDForce", "DPDMethod", "StepClock", "dpd_forces_plain", "pair_noise
 
 
 @hookimpl
-def refsim_register_methods():
+def refsim_register_methods() -> list[type[Method]]:
     """The method: what `refsim run --method dpd` builds."""
     return [DPDMethod]
 
 
 @hookimpl
-def refsim_register_force_models():
+def refsim_register_force_models() -> list[type[ForceModel]]:
     """The force model: `tests/test_kit.py` and `refsim.testing` check it through DPDForce.example()."""
     return [DPDForce]

@@ -18,30 +18,44 @@ rotated forces, and a run is reproducible from its seed (rules 1-2 of ``refsim.i
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+import numpy.typing as npt
 
 from refsim.forces import accumulate_component
 from refsim.interfaces import ForceModel
 from refsim.state import FLUID, WALL
 
+if TYPE_CHECKING:
+    from refsim.box import Box
+    from refsim.pairs import Pairs
+    from refsim.simulation import Simulation
+    from refsim.state import ParticleState
+
+Floats = npt.NDArray[np.float64]
+Ints = npt.NDArray[np.intp]
+
 _MASK = (1 << 64) - 1
 
 
-def splitmix64(z: np.ndarray) -> np.ndarray:
+def splitmix64(z: npt.NDArray[np.uint64]) -> npt.NDArray[np.uint64]:
     """SplitMix64 finaliser on a uint64 array (Steele, Lea & Flood 2014); wraps modulo 2^64."""
     z = z + np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
+    out: npt.NDArray[np.uint64] = z ^ (z >> np.uint64(31))
+    return out
 
 
-def pair_noise(i, j, step: int, seed: int) -> np.ndarray:
+def pair_noise(i: Ints, j: Ints, step: int, seed: int) -> Floats:
     """``theta_ij``: uniform on [-sqrt 3, sqrt 3] (mean 0, variance 1), symmetric in (i, j)."""
     lo, hi = np.minimum(i, j).astype(np.uint64), np.maximum(i, j).astype(np.uint64)
     key = splitmix64(np.array([(seed * 0x2545F4914F6CDD1D + step) & _MASK], np.uint64))  # per step
     h = splitmix64((lo << np.uint64(32)) ^ hi ^ key)                                  # per pair
     u = (h >> np.uint64(11)).astype(np.float64) * 2.0 ** -53                         # [0, 1)
-    return np.sqrt(3.0) * (2.0 * u - 1.0)
+    theta: Floats = np.sqrt(3.0) * (2.0 * u - 1.0)
+    return theta
 
 
 class DPDForce(ForceModel):
@@ -66,8 +80,9 @@ class DPDForce(ForceModel):
 
     name = "dpd"
 
-    def __init__(self, A=25.0, gamma=4.5, kT=1.0, dt=0.02, rc=1.0, seed=0, A_wall=None, gamma_wall=None,
-                 kinds=((FLUID, FLUID), (FLUID, WALL))):
+    def __init__(self, A: float = 25.0, gamma: float = 4.5, kT: float = 1.0, dt: float = 0.02, rc: float = 1.0,
+                 seed: int = 0, A_wall: float | None = None, gamma_wall: float | None = None,
+                 kinds: tuple[tuple[int, int], ...] = ((FLUID, FLUID), (FLUID, WALL))) -> None:
         self.A, self.gamma, self.kT, self.dt, self.cutoff = float(A), float(gamma), float(kT), float(dt), float(rc)
         self.seed, self.kinds = int(seed), tuple(kinds)
         # per (kind_i, kind_j) tables, so the kernel looks them up without branches
@@ -83,11 +98,12 @@ class DPDForce(ForceModel):
         self.typical_spacing, self.typical_mass, self.typical_dt = 0.5 * rc, 1.0, self.dt
 
     @classmethod
-    def example(cls):
+    def example(cls) -> DPDForce:
         """Typical parameters (Groot-Warren's A = 25, gamma = 4.5, kT = 1, rc = 1, dt = 0.02)."""
         return cls()
 
-    def pair_magnitude(self, state, i, j, dx, dy, r):
+    def pair_magnitude(self, state: ParticleState, i: Ints, j: Ints, dx: Floats, dy: Floats,
+                       r: Floats) -> tuple[Floats, Floats, Floats]:
         """Signed magnitude along e_ij of each pair force (positive = repulsive) and the weight w."""
         w = np.clip(1.0 - r / self.cutoff, 0.0, None)             # exactly 0 at r >= rc (skin pairs)
         inv_r = np.where(r > 0, 1.0 / np.where(r > 0, r, 1.0), 0.0)
@@ -98,7 +114,7 @@ class DPDForce(ForceModel):
         return w * (self.amplitude[ki, kj] - self.friction[ki, kj] * w * e_dot_v
                     + self.noise[ki, kj] * theta / np.sqrt(self.dt)), w, inv_r
 
-    def add_forces(self, state, pairs, sel) -> float:
+    def add_forces(self, state: ParticleState, pairs: Pairs, sel: Ints | slice) -> float:
         i, j, r = pairs.i[sel], pairs.j[sel], pairs.r[sel]
         dx, dy = pairs.dx[sel], pairs.dy[sel]
         fm, w, inv_r = self.pair_magnitude(state, i, j, dx, dy, r)
@@ -115,11 +131,11 @@ class StepClock:
     def __init__(self, force: DPDForce):
         self.force = force
 
-    def __call__(self, sim) -> None:
+    def __call__(self, sim: Simulation) -> None:
         self.force.step = sim.step_count + 1
 
 
-def dpd_forces_plain(x, v, kind, box, model: DPDForce) -> np.ndarray:
+def dpd_forces_plain(x: Floats, v: Floats, kind: Ints, box: Box, model: DPDForce) -> Floats:
     """Readable double loop over all pairs computing the same forces (teaching reference, O(N^2))."""
     n = len(x)
     F = np.zeros((n, 2))

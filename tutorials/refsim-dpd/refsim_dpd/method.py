@@ -12,7 +12,7 @@ import numpy as np
 
 from refsim.channel import build_channel, set_flow_profile
 from refsim.interfaces import Method, RunInfo
-from refsim.scene import SceneError
+from refsim.scene import Scene, SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID
 
@@ -26,7 +26,8 @@ DT, DT_MAX = 0.02, 0.05                            # default step, largest accep
 N_REF, G_REF = 400, 0.02                           # body force at N = 400 (w = 10 rc)
 
 
-def viscosity_estimate(rho=MASS / SPACING ** 2, gamma=GAMMA, kT=KT, rc=RC, m=MASS):
+def viscosity_estimate(rho: float = MASS / SPACING ** 2, gamma: float = GAMMA, kT: float = KT, rc: float = RC,
+                       m: float = MASS) -> float:
     """Mean-field 2D DPD shear viscosity, kinetic + dissipative (Groot-Warren/Marsh in 2D):
     ``mu = 6 m kT / (pi gamma rc^2) + pi gamma rho^2 rc^4 / 480`` (0.90 here; the profile curvature
     of long runs at N = 400, 900 gives 1.0 +- 0.05).
@@ -42,7 +43,7 @@ class DPDMethod(Method):
     label, color = "DPD", "tab:purple"                  # how tables and plots name it
     cost_model = COST_MODEL                             # what `refsim run --rtol` plans from (cost.py)
 
-    def validate(self, scene) -> None:
+    def validate(self, scene: Scene) -> None:
         # Method-specific limits: say what is wrong and what is allowed (refsim.SceneError).
         if scene.concentration > 0 or scene.proppant:
             raise SceneError("concentration", scene.concentration,
@@ -52,7 +53,7 @@ class DPDMethod(Method):
         if scene.dt is not None and scene.dt > DT_MAX:
             raise SceneError("dt", scene.dt, f"a time step at most {DT_MAX} (DPD at A = 25, gamma = 4.5)")
 
-    def build(self, scene, rng):
+    def build(self, scene: Scene, rng: np.random.Generator) -> Simulation:
         self.validate(scene)
         dt = scene.dt or DT
         # 1. geometry from the core: lattice fluid, two fixed wall rows per side, no proppant
@@ -79,6 +80,8 @@ class DPDMethod(Method):
             f_p=ch.rho_f * g, density=ch.rho_s, concentration=0.0, n_proppant=0,
             default_max_time=6.0 * tau, min_time=(0.5 if v_max else 1.0) * tau,
             relaxation_time=tau,          # slowest mode: the error floor and shortest window of the runner
+            # the divergence watch: 5 sound speeds of the 2D virial equation of state
+            speed_limit=5.0 * math.sqrt(KT / MASS + 2 * math.pi / 24 * A_FLUID * ch.rho_f),
             sample_every=1, profile_every=5, y_bounds=ch.y_bounds,
             parameters=dict(rc=RC, m=MASS, kT=KT, a0=SPACING, rho=ch.rho_f, A=A_FLUID, A_wall=A_WALL,
                             gamma=GAMMA, gamma_wall=GAMMA_WALL, sigma=force.sigma, dt=dt, g=g, mu_estimate=mu,
@@ -86,7 +89,6 @@ class DPDMethod(Method):
         )
         # 5. no thermostat (DPD is one), no rigid bodies (c = 0): only what the scene needs
         sim = Simulation(st, ch.box, [force], LeapFrog(dt), body_force=g, skin=0.3 * RC, rng=rng, info=info)
-        sim.speed_limit = 5.0 * math.sqrt(KT / MASS + 2 * math.pi / 24 * A_FLUID * ch.rho_f)  # 2D virial EOS
         sim.compute_forces()          # forces at step 0 with step key 0 ...
         force.step = 1                # ... then one fresh key per later force evaluation
         sim.attach(StepClock(force), 1)

@@ -1,10 +1,16 @@
-"""The Berendsen stripe thermostat of section 3.1, eq. (16)."""
+"""The Berendsen stripe thermostat of section 3.1, eq. (16).
+
+Core physics, not one method's: any particle method whose fluid particles carry heat into a stripe
+can take it out there (the ``pd`` method does; a plugin imports it from here,
+``from refsim.thermostat import StripeBerendsen``).  Registered by the core
+(:mod:`refsim.builtin`) under the name ``berendsen-stripe``.
+"""
 from __future__ import annotations
 
 import numpy as np
 
-from refsim.interfaces import Thermostat
-from refsim.state import FLUID
+from .interfaces import Thermostat
+from .state import FLUID
 
 
 def stream_velocity(y, v, m, y_lo, layer, n_layers):

@@ -14,9 +14,9 @@ from refsim.rigid import RigidBodies, disk_members
 from refsim.scene import SceneError
 from refsim.simulation import LeapFrog, Simulation
 from refsim.state import FLUID, PROPPANT, ParticleState
+from refsim.thermostat import StripeBerendsen, stream_velocity
 from refsim_pd import params as P
 from refsim_pd.method import build_periodic, pd_forces, thermal_velocities
-from refsim_pd.thermostat import StripeBerendsen, stream_velocity
 
 
 def build(**kw):
