@@ -465,6 +465,63 @@ def test_a_long_module_says_why_it_is_one_piece():
     _check(offences)
 
 
+#: Core modules with behaviour but no test file of their own name, and where that behaviour is tested
+#: (the files must exist; a module that gets its own test file leaves this table).  The aim is one
+#: test file per module; this table is the map of what is not yet so.
+TESTED_IN = {
+    "refsim": ["test_newcomer.py"],                       # the face: names a newcomer imports
+    "refsim.against_reference": ["test_bench.py"],
+    "refsim.api": ["test_trust.py", "test_plan.py", "test_newcomer.py"],
+    "refsim.channel": ["test_scene.py", "test_verification.py", "plugins/refsim_pd/tests/test_pd.py"],
+    "refsim.cli": ["test_newcomer.py", "test_hostile.py", "test_trust.py"],
+    "refsim.cli.common": ["test_newcomer.py"],
+    "refsim.cli.fit": ["test_correlation.py"],
+    "refsim.cli.methods": ["test_plugins.py"],
+    "refsim.cli.plot": ["test_hostile.py"],
+    "refsim.cli.run": ["test_newcomer.py", "test_trust.py"],
+    "refsim.export": ["test_correlation.py"],
+    "refsim.forces": ["test_kit.py", "test_compiled.py", "plugins/refsim_pd/tests/test_pd.py"],
+    "refsim.interfaces": ["test_runner.py", "test_plugins.py"],
+    "refsim.kernels": ["test_compiled.py"],
+    "refsim.machine": ["test_bench.py"],
+    "refsim.plots": ["test_newcomer.py", "test_hostile.py"],
+    "refsim.registry": ["test_plugins.py", "test_presets.py"],
+    "refsim.result": ["test_trust.py", "test_storage.py"],
+    "refsim.runner.contract": ["test_runner.py", "test_newcomer.py"],
+    "refsim.runner.loop": ["test_runner.py", "test_kill_resume.py"],
+    "refsim.runner.resume": ["test_checkpoint.py", "test_kill_resume.py"],
+    "refsim.runner.stopping": ["test_runner.py", "test_verification.py"],
+    "refsim.summary": ["test_sweep.py", "test_resolution.py"],
+    "refsim.testing": ["test_kit.py", "test_example_plugin.py"],
+}
+#: core modules without behaviour of their own (a declaration, a constant, an entry point's shim)
+NO_BEHAVIOUR = {"refsim.version", "refsim.cli.__main__", "refsim.builtin", "refsim.hookspecs"}
+
+
+def test_every_core_module_has_its_tests():
+    """Rule (g): a module of refsim/ has a test file of its name (tests/test_<module>.py or beside a
+    plugin), or :data:`TESTED_IN` says where it is tested, or it has no behaviour."""
+    names = {p.stem[len("test_"):] for p in ROOT.glob("tests/test_*.py")} | \
+        {p.stem[len("test_"):] for p in PLUGINS.glob("*/tests/test_*.py")}
+    offences = []
+    for m in modules().values():
+        if m.top != "refsim" or m.name in NO_BEHAVIOUR:
+            continue
+        stem = m.name.rsplit(".", 1)[-1]
+        own = stem in names
+        if own and m.name in TESTED_IN:
+            offences.append(f"Rule (g), every core module has its tests: {m.rel}:1 has its own test file now; "
+                            f"remove it from TESTED_IN.")
+        elif not own and m.name not in TESTED_IN:
+            offences.append(f"Rule (g), every core module has its tests: {m.rel}:1 has no tests/test_{stem}.py "
+                            "and no entry in TESTED_IN saying where it is tested.")
+        for f in TESTED_IN.get(m.name, []):
+            if not (ROOT / ("" if f.startswith("plugins/") else "tests") / f).is_file():
+                offences.append(f"Rule (g), every core module has its tests: TESTED_IN names {f} for {m.rel}, "
+                                "which does not exist.")
+    _check(offences)
+
+
 def test_the_checks_see_what_they_check():
     """The parser finds what the rules are about: modules of every package, imports of both kinds."""
     assert {"refsim", "refsim.registry", "refsim_pd", "refsim_sph", "refsim_analytic"} <= set(modules())

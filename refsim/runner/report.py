@@ -146,12 +146,15 @@ class Progress:
         except (BrokenPipeError, ValueError):   # a closed pipe or stream: stop reporting, keep working
             self.broken = True
 
-    def head(self, done: int) -> str:
-        """``what k/n (x %), rate, ETA``: the rate and ETA from the elapsed wall time."""
+    def _now(self) -> float:
         now = self._clock()
-        if self.t0 is None:
-            self.t0 = now
-        elapsed = now - self.t0
+        self.t0 = now if self.t0 is None else self.t0
+        return now
+
+    def head(self, done: int, now: float | None = None) -> str:
+        """``what k/n (x %), rate, ETA``: the rate and ETA from the elapsed wall time."""
+        now = self._now() if now is None else now
+        elapsed = now - (self.t0 if self.t0 is not None else now)
         s = f"{self.what} {done}" + (f"/{self.total} ({100 * done / max(self.total, 1):.0f} %)" if self.total else "")
         if done > self.start and elapsed > 0:
             rate = (done - self.start) / elapsed
@@ -164,17 +167,15 @@ class Progress:
     def update(self, done: int, text: str = "") -> None:
         """Progress now (throttled off a terminal; the last, ``done == total``, always shown)."""
         final = self.total is not None and done >= self.total
-        now = self._clock()
-        self.t0 = now if self.t0 is None else self.t0
+        now = self._now()
         if not (self.tty or final or now - self._last >= self.every):
             return
         self._last = now
-        self._print(self.head(done) + (f": {text}" if text else ""), keep=final)
+        self._print(self.head(done, now) + (f": {text}" if text else ""), keep=final)
 
     def line(self, text: str, *, final: bool = False) -> None:
         """A job's own progress line (a run's :meth:`Reporting.progress_text`), throttled as :meth:`update`."""
-        now = self._clock()
-        self.t0 = now if self.t0 is None else self.t0
+        now = self._now()
         if not (self.tty or final or now - self._last >= self.every):
             return
         self._last = now
