@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .state import FLUID, PROPPANT
+from .state import FLUID
 
 #: the most memory (and ``frames.npz`` size) a run's frames for ``refsim animate`` may take, in MB
 MAX_FRAMES_MB = 64.0

@@ -362,7 +362,7 @@ def solve(lay: Layout, grid: Grid | float, *, fixed: bool = False, averaging: st
         raise SceneError("averaging", averaging, " or ".join(AVERAGINGS))
     Rh = lay.radius + float(radius_offset)
     if not (math.isfinite(Rh) and 0 < Rh < 0.5 * lay.width):
-        raise SceneError("radius_offset", radius_offset, f"a hydrodynamic radius R + delta in (0, w/2)")
+        raise SceneError("radius_offset", radius_offset, "a hydrodynamic radius R + delta in (0, w/2)")
     labels = clusters(lay, bond_gap, radius_offset)
     g = grid if isinstance(grid, Grid) else grid_for(lay, grid)
     if g.unknowns > MAX_UNKNOWNS:

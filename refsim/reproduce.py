@@ -277,8 +277,8 @@ def _oracle_band(stream):
     if not pts:
         return None
     n = min(b["n"] for b in pts)
-    print(f"Stokes oracle (steady Stokes flow of fresh layouts, R = w/20, rho_p = 2 rho_f): mean +- standard "
-          f"error over n layouts", file=stream)
+    print("Stokes oracle (steady Stokes flow of fresh layouts, R = w/20, rho_p = 2 rho_f): mean +- standard "
+          "error over n layouts", file=stream)
     for b in pts:
         print(f"  c = {b['c_placed']:.4f}: {b['mu_rel']:.4f} +- {b['stderr']:.4f} (n = {b['n']}, std {b['std']:.3f})",
               file=stream)

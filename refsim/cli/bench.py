@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 
 from ..bench import LARGE, SIZES, throughput, work_precision
 from .. import registry
+from ..runner import Progress
 from ..scene import SceneError
 
 
@@ -82,7 +82,11 @@ def cmd_bench(a) -> int:
         atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
                                    "machine": machine_info()})
     if a.work_precision:
-        wp = work_precision(quick=a.quick, out=a.out,
-                            progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
+        printer, done = Progress("work-precision", unit="rows"), [0]
+
+        def row_done(r):
+            done[0] += 1
+            printer.event(done[0], json.dumps(r))
+        wp = work_precision(quick=a.quick, out=a.out, progress=row_done)
         print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")
     return 0

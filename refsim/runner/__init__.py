@@ -11,8 +11,8 @@ This face is the runner's public API: import from ``refsim.runner``.
 """
 from ..storage import CHECKPOINT, LEGACY_CHECKPOINT
 from .contract import INFO_CONTRACT, MethodContractError, MethodContractWarning, build_checked, check_info
-from .loop import (MAX_SNAPSHOT_VALUES, Run, RunInterrupted, _Signals, finish, run_method, run_simulation,
-                   start_run)
+from .loop import MAX_SNAPSHOT_VALUES, Run, RunInterrupted, finish, run_method, run_simulation, start_run
+from .loop import _Signals  # noqa: F401  (the run loop's signal guard, named in docs and the sweep)
 from .report import Progress, format_seconds
 from .resume import load_checkpoint, resume, resume_run
 from .stopping import MAX_STEPS

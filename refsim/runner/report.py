@@ -100,7 +100,7 @@ class Reporting:
             if self.measured:
                 fit = self.measure_transient()
                 how = (f"measured: decay time {fit.tau:.4g}" if fit is not None and fit.confident else
-                       f"min_time until the decay is measured")
+                       "min_time until the decay is measured")
             head = f"t = {sim.time:.4g}: start-up transient, averaging from t = {end:.4g} ({how})"
         elif "rel_err" in st:
             head = (f"t = {sim.time:.4g}: relative standard error {st['rel_err']:.3g}, asked rtol "

@@ -12,6 +12,7 @@ from .. import kernels
 from ..registry import get_method
 from ..scene import SceneError
 from ..storage import CHECKPOINT, LEGACY_CHECKPOINT, read_json
+from ..result import Result
 from .loop import Run, _remove_checkpoint_temps, finish, start_run
 
 
