@@ -248,3 +248,28 @@ def test_committed_band_feeds_figure_6():
     assert mu[-1] < float(fit34(pts[-1]["c_placed"])) - 5 * pts[-1]["stderr"]
     label, c, m, err = _oracle_band(None)
     assert len(c) == 6 and "layouts" in label
+
+
+def test_control_variate_mean_is_unbiased_and_its_error_is_honest():
+    """The band's estimator (:func:`refsim.oracle.control_variate_mean`) on a synthetic population
+    where the cheap value tracks the fine one as R/h = 8 tracks the extrapolated mu_rel (fine =
+    coarse + offset + small noise): over 2000 repetitions its mean is the population's to 3 standard
+    errors, the spread of its values equals the standard error it reports (within 10 %), and that is
+    at least 4x below the plain mean of the n fine values."""
+    rng = np.random.default_rng(7)
+    n, N, reps = 30, 1000, 2000
+    est, se, plain = [], [], []
+    for _ in range(reps):
+        coarse = 2.0 + 0.19 * rng.standard_normal(N)
+        fine = coarse[:n] + 0.035 + 0.015 * rng.standard_normal(n) + 0.05 * (coarse[:n] - 2.0)
+        m, s = oracle.control_variate_mean(fine, coarse[:n], coarse)
+        est.append(m), se.append(s), plain.append(fine.mean())
+    est, se = np.array(est), np.array(se)
+    truth = 2.035                                      # E[fine] = 2 + 0.035
+    assert abs(est.mean() - truth) < 3 * est.std() / np.sqrt(reps)
+    assert est.std() == pytest.approx(se.mean(), rel=0.10)
+    assert np.std(plain) > 4 * est.std()
+    with pytest.raises(ValueError, match="first n"):
+        oracle.control_variate_mean([1.0, 2.0], [1.0, 2.0], [2.0, 1.0, 3.0])
+    with pytest.raises(ValueError, match="need n >= 2"):
+        oracle.control_variate_mean([1.0], [1.0], [1.0, 2.0])
