@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 
 from ..bench import LARGE, SIZES, throughput, work_precision
 from .. import registry
+from ..runner import Progress
 from ..scene import SceneError
 
 
@@ -17,7 +17,7 @@ def add_parser(sub):
                                    "rebuild and peak memory per method and N; optionally speed against error.")
     p.add_argument("--quick", action="store_true", help="small sizes, short timing (under a minute)")
     p.add_argument("--large", action="store_true", help="also N = 1.6e5")
-    p.add_argument("--methods", default="pd,sph", help="comma-separated methods (default pd,sph)")
+    p.add_argument("--methods", help="comma-separated methods (default: every installed particle method)")
     p.add_argument("--work-precision", action="store_true", dest="work_precision",
                    help="also run the work-precision study (writes PNG and CSV to --out)")
     p.add_argument("--out", default=None, help="folder for work_precision.png/csv")
@@ -34,7 +34,7 @@ def add_parser(sub):
 
 
 def cmd_bench(a) -> int:
-    ms = [m for m in a.methods.split(",") if m]
+    ms = registry.particle_methods() if a.methods is None else [m for m in a.methods.split(",") if m]
     for m in ms:
         if m not in registry.particle_methods():
             raise SceneError("methods", m, "particle methods among " + ", ".join(registry.particle_methods()))
@@ -82,7 +82,11 @@ def cmd_bench(a) -> int:
         atomic_write_json(a.json, {"runs": [{k: r[k] for k in keys} for r in rows],
                                    "machine": machine_info()})
     if a.work_precision:
-        wp = work_precision(quick=a.quick, out=a.out,
-                            progress=lambda r: print(json.dumps(r), file=sys.stderr, flush=True))
+        printer, done = Progress("work-precision", unit="rows"), [0]
+
+        def row_done(r):
+            done[0] += 1
+            printer.event(done[0], json.dumps(r))
+        wp = work_precision(quick=a.quick, out=a.out, progress=row_done)
         print(f"work-precision: {len(wp)} rows -> {Path(a.out) / 'work_precision.png'}")
     return 0
