@@ -277,12 +277,16 @@ def _oracle_band(stream):
     if not pts:
         return None
     n = min(b["n"] for b in pts)
-    print("Stokes oracle (steady Stokes flow of fresh layouts, R = w/20, rho_p = 2 rho_f): mean +- standard "
-          "error over n layouts", file=stream)
+    cv = min(b.get("n_coarse", 0) for b in pts)
+    how = (f"control-variate mean over {cv} layouts (one R/h = 8 mesh) + the extrapolated difference on {n}"
+           if cv else f"mean over {n} layouts")
+    print(f"Stokes oracle (steady Stokes flow of fresh layouts, R = w/20, rho_p = 2 rho_f): {how}, +- its "
+          "standard error across layouts", file=stream)
     for b in pts:
-        print(f"  c = {b['c_placed']:.4f}: {b['mu_rel']:.4f} +- {b['stderr']:.4f} (n = {b['n']}, std {b['std']:.3f})",
-              file=stream)
-    return (f"Stokes oracle, mean $\\pm$ 2 se over {n}+ layouts", [b["c_placed"] for b in pts],
+        extra = f", n_coarse = {b['n_coarse']}" if b.get("n_coarse") else ""
+        print(f"  c = {b['c_placed']:.4f}: {b['mu_rel']:.4f} +- {b['stderr']:.4f} (n = {b['n']}{extra}, "
+              f"std {b['std']:.3f})", file=stream)
+    return (f"Stokes oracle, mean $\\pm$ 2 se over {cv or n} layouts", [b["c_placed"] for b in pts],
             [b["mu_rel"] for b in pts], [b["stderr"] for b in pts])
 
 

@@ -233,15 +233,17 @@ def test_convergence_on_the_study_layout():
 
 
 def test_committed_band_feeds_figure_6():
-    """refsim/data/oracle_band.json (studies/oracle/band.py: 30 fresh layouts per concentration) is
-    what `refsim reproduce fig6` draws: six concentrations, n and a standard error across layouts at
-    each, mu_rel rising with c from the 2D Einstein value at c = 0.05 (1.10 against 1 + 2c = 1.094) to
-    2.02 at c = 0.3, below the fit (34)'s 2.35 there."""
+    """refsim/data/oracle_band.json (studies/oracle/band.py 30 1000: per concentration 30 layouts
+    extrapolated in the mesh and 1000 on the control variate's mesh) is what `refsim reproduce fig6`
+    draws: six concentrations, each with a standard error across layouts of at most 0.5 % (the issue's
+    bound), mu_rel rising with c from the 2D Einstein value at c = 0.05 (1.093 against 1 + 2c = 1.094)
+    to 2.013 at c = 0.3, below the fit (34)'s 2.355 there."""
     from refsim.reproduce import _oracle_band
     from refsim.theory import einstein, fit34
     pts = oracle.band()
     assert [round(p["concentration"], 2) for p in pts] == [0.05, 0.1, 0.15, 0.2, 0.25, 0.3]
-    assert all(p["n"] >= 30 and 0 < p["stderr"] < 0.05 for p in pts)
+    assert all(p["n"] >= 30 and p["n_coarse"] >= 1000 and 0 < p["stderr"] <= 0.005 * p["mu_rel"] for p in pts)
+    assert all(abs(p["fine_mean"] - p["mu_rel"]) < 3 * p["fine_stderr"] for p in pts)    # the plain mean agrees
     mu = [p["mu_rel"] for p in pts]
     assert all(b > a for a, b in zip(mu, mu[1:]))
     assert abs(mu[0] - float(einstein(pts[0]["c_placed"], dim=2))) < 3 * pts[0]["stderr"]

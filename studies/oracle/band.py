@@ -62,7 +62,7 @@ def main(n_layouts=30, n_coarse=0):
             with open(f, "a") as fh:               # one whole line per layout: a killed run loses at most one
                 if new:
                     fh.write("seed,mu_rel,cpu_seconds,commit\n")
-                fh.write(f"{seed},{row['mu_rel']!r},{time.process_time() - t:.3f},{commit}\n")
+                fh.write(f"{seed},{float(row['mu_rel'])!r},{time.process_time() - t:.3f},{commit}\n")
             if seed % 50 == 0:
                 print(f"coarse c = {c:g} seed {seed}: {row['mu_rel']:.4f}", flush=True)
     aggregate()
