@@ -126,11 +126,9 @@ class Simulation:
         self.integrator, self.thermostat, self.bodies = integrator, thermostat, bodies
         self.body_force = float(body_force)
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.info = info
-        #: the band (lo, hi) mobile particles must stay in (None: the box) and the disk overlap the
-        #: watch allows
-        self.y_bounds = getattr(info, "y_bounds", None)
-        self.overlap_tolerance = getattr(info, "overlap_tolerance", None)
+        #: the run's :class:`refsim.interfaces.RunInfo` (:meth:`set_info`); from it the band (lo, hi)
+        #: mobile particles must stay in (None: the box) and the disk overlap the watch allows
+        self.info, self.y_bounds, self.overlap_tolerance = None, None, None
         cutoff = max((fm.cutoff for fm in self.forces), default=1.0)
         self.nlist = NeighbourList(cutoff, skin, finder)
         self.step_count = 0

@@ -164,22 +164,26 @@ class Progress:
                 s += f", ETA {format_seconds((self.total - done) / rate)}"
         return s
 
+    def _due(self, final: bool) -> float | None:
+        """The clock if a throttled line is due now (always on a terminal and for the last line, else
+        every ``every`` seconds), else None."""
+        now = self._now()
+        if not (self.tty or final or now - self._last >= self.every):
+            return None
+        self._last = now
+        return now
+
     def update(self, done: int, text: str = "") -> None:
         """Progress now (throttled off a terminal; the last, ``done == total``, always shown)."""
         final = self.total is not None and done >= self.total
-        now = self._now()
-        if not (self.tty or final or now - self._last >= self.every):
-            return
-        self._last = now
-        self._print(self.head(done, now) + (f": {text}" if text else ""), keep=final)
+        now = self._due(final)
+        if now is not None:
+            self._print(self.head(done, now) + (f": {text}" if text else ""), keep=final)
 
     def line(self, text: str, *, final: bool = False) -> None:
         """A job's own progress line (a run's :meth:`Reporting.progress_text`), throttled as :meth:`update`."""
-        now = self._now()
-        if not (self.tty or final or now - self._last >= self.every):
-            return
-        self._last = now
-        self._print(text, keep=final)
+        if self._due(final) is not None:
+            self._print(text, keep=final)
 
     def event(self, done: int, text: str) -> None:
         """A line kept in every log: ``[k/n] text`` with the rate and ETA."""
